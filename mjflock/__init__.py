@@ -1,0 +1,58 @@
+"""mjflock: a MuJoCo/MJX benchmark for multi-agent flocking control.
+
+>>> import jax, mjflock
+>>> env = mjflock.make("flocking")
+>>> state = env.reset(jax.random.PRNGKey(0))
+>>> state, out = env.step(state, jax.numpy.zeros((env.num_agents, 2)))
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+
+from mjflock.arena import ASSETS, Arena, ArenaError, load_arena
+from mjflock.env import FlockEnv, Params, State, Step
+
+__version__ = "0.1.0"
+__all__ = ["ASSETS", "Arena", "ArenaError", "FlockEnv", "Params", "State", "Step", "load_arena", "make",
+           "register", "registered", "__version__"]
+
+_REGISTRY: dict[str, str | os.PathLike | Callable[[], str]] = {}
+
+
+def register(name: str, path_or_builder: str | os.PathLike | Callable[[], str], *, overwrite: bool = False) -> None:
+    """Name an arena once and use the name everywhere (``make(name)``, every CLI's ``--arena``).
+
+    ``path_or_builder`` is a path to an MJCF file, or a function returning MJCF text (or a path).
+    """
+    if not name or not isinstance(name, str):
+        raise ValueError("register: the arena name must be a non-empty string.")
+    if name in _REGISTRY and not overwrite:
+        raise ValueError(f"register: an arena named '{name}' is already registered; pass overwrite=True to replace it.")
+    if not callable(path_or_builder) and not os.path.exists(path_or_builder):
+        raise ArenaError(f"register: no MJCF file at '{path_or_builder}'.")
+    _REGISTRY[name] = path_or_builder
+
+
+def registered() -> dict[str, str]:
+    """Every arena name that ``make`` accepts: the ones shipped in ``assets/`` and the registered ones."""
+    names = {p.stem: str(p) for p in sorted(ASSETS.glob("*.xml"))}
+    for name, src in _REGISTRY.items():
+        names[name] = f"<builder {getattr(src, '__name__', src)}>" if callable(src) else str(src)
+    return names
+
+
+def resolve_arena(arena: str | os.PathLike | Arena) -> Arena:
+    """An :class:`Arena` from a registered name, a shipped name, a path, MJCF text, or an Arena."""
+    if isinstance(arena, Arena):
+        return arena
+    src = _REGISTRY.get(str(arena), arena)
+    if callable(src):
+        src = src()
+    return load_arena(src)
+
+
+def make(arena: str | os.PathLike | Arena = "flocking", params: Params | None = None) -> FlockEnv:
+    """Build the environment for an arena: ``"flocking"`` (the paper's), another name, or a path."""
+    return FlockEnv(resolve_arena(arena), params)

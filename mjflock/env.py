@@ -1,0 +1,341 @@
+"""The flocking environment: ``Params``, ``State``, ``reset`` and ``step``, pure JAX over MJX.
+
+Physics is MuJoCo's, run by MJX (``mjx.step``): each agent is a point mass on two slide joints driven
+by two motors. The action of agent i is ``a_i in [-1, 1]^2``: force magnitude ``|F| = (a_0 + 1) / 2``
+(a fraction of the largest force) and world-frame angle ``pi * a_1``. The force the motors apply is
+chosen so that one step changes the velocity by at most ``accel_max`` and leaves the speed at most
+``speed_max`` (both in units per step, SPEC 1), so the caps hold exactly inside MuJoCo's integrator.
+
+Observation of agent i, shape ``(obs_size,)`` with ``obs_size = 2 + 2(n-1) + K + 2``:
+
+====================  ======================================================================
+``[0:2]``             target position minus own position (world frame)
+``[2:2n]``            other agents' positions minus own, in agent order without i
+``[2n:2n+K]``         rangefinder readings, rays turned with the heading, clipped to the cutoff
+``[2n+K:2n+K+2]``     own velocity, units per step (world frame)
+====================  ======================================================================
+
+``terminated`` (success, collision with an obstacle, wall or agent, or leaving the map) is kept
+apart from ``truncated`` (the step limit). Every reward term is in ``info["reward/<term>"]``.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from flax import struct
+from mujoco import mjx
+
+from mjflock import rewards, sensors
+from mjflock.arena import Arena, ArenaError
+from mjflock.layout import Layout, Scene, _draw_obstacles, _draw_start, _draw_target, draw_layout, layout_is_valid
+
+
+@struct.dataclass
+class Params:
+    """Task parameters, a pytree of numbers: change them per run (or trace them) without recompiling.
+
+    Defaults are the paper's Table I; reward weights are multiplied by ``1 / map_size``.
+    """
+
+    max_steps: int = 100
+    """T_episode: the step at which an episode is truncated."""
+    d_arrive: float = 3.0
+    """Success when every agent is closer than this to the target."""
+    accel_max: float = 0.5
+    """Largest velocity change in one step (units per step per step), at full force."""
+    speed_max: float = 0.5
+    """Largest speed (units per step)."""
+    th_flock: float = 1.5
+    """th_f: distance to the flock centre beyond which r_flock penalises."""
+    th_col: float = 1.0
+    """th_col: nearest rangefinder reading below which r_col penalises."""
+    th_cross: float = 1.5
+    """th_cross: distance to another agent below which r_cross penalises."""
+    w_nav: float = 0.25
+    w_flock: float = 0.5
+    w_col: float = 80.0
+    w_cross: float = 40.0
+    w_time: float = 1.0
+    w_stab: float = 1.0
+    start_clearance: float = 0.5
+    """Smallest gap between an agent and any shape at the start of an episode."""
+    start_separation: float = 1.1
+    """Smallest gap between two agents at the start (1.1 keeps centres 1.5 apart: no r_cross at t=0)."""
+    target_clearance: float = 0.5
+    """Smallest gap between the target and any shape."""
+
+    def weights(self) -> jax.Array:
+        """Reward weights in :data:`mjflock.rewards.TERMS` order (before dividing by map_size)."""
+        return jnp.array([self.w_nav, self.w_flock, self.w_col, self.w_cross, self.w_time, self.w_stab])
+
+    def validate(self) -> Params:
+        """Refuse nonsense values with one sentence each; returns self."""
+        checks = [
+            (self.max_steps >= 1, "max_steps must be at least 1"),
+            (self.d_arrive > 0, "d_arrive must be positive"),
+            (self.accel_max > 0, "accel_max must be positive"),
+            (self.speed_max > 0, "speed_max must be positive"),
+            (self.th_flock >= 0 and self.th_col >= 0 and self.th_cross >= 0, "thresholds must be >= 0"),
+            (self.start_clearance >= 0 and self.start_separation >= 0 and self.target_clearance >= 0,
+             "start_clearance, start_separation and target_clearance must be >= 0"),
+        ]
+        for ok, msg in checks:
+            if not bool(ok):
+                raise ValueError(f"invalid env Params: {msg}.")
+        return self
+
+
+@struct.dataclass
+class State:
+    """One environment's state. Batched envs stack every leaf along a leading env axis."""
+
+    qpos: jax.Array
+    qvel: jax.Array
+    heading: jax.Array  # (n,) radians: direction of motion, or of the last force when at rest
+    layout: Layout
+    t: jax.Array  # steps taken in this episode
+    obs: jax.Array  # (n, obs_size)
+    readings: jax.Array  # (n, K)
+    d_target: jax.Array  # (n,)
+    d_flock: jax.Array  # (n,)
+    ep_return: jax.Array  # (n,) undiscounted return so far
+    ep_force: jax.Array  # (n,) sum of |F| so far
+    ep_flock: jax.Array  # () sum over steps of the mean distance to the flock centre
+
+
+@struct.dataclass
+class Step:
+    """What one step returns besides the new state."""
+
+    obs: jax.Array  # (n, obs_size); after an auto-reset, the new episode's first observation
+    reward: jax.Array  # (n,)
+    terminated: jax.Array  # () success or collision: do not bootstrap
+    truncated: jax.Array  # () the step limit without termination: bootstrap
+    info: dict[str, jax.Array]
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConsts:
+    """Arena numbers the layout draw needs, as constants of the compiled program."""
+
+    agent_radius: jax.Array
+    map_size: float
+    start_area: float
+    start_radius: float
+    target_margin: float
+    obstacle_area: float | None
+    obstacle_size_range: tuple[float, float] | None
+
+
+class FlockEnv:
+    """A flocking environment over one arena. Build it with :func:`mjflock.make`.
+
+    ``reset`` and ``step`` are pure functions of their arguments (keys explicit); ``jax.jit`` and
+    ``jax.vmap`` apply. The ``*_batch`` helpers vmap over a leading env axis.
+    """
+
+    def __init__(self, arena: Arena, params: Params | None = None):
+        self.arena = arena
+        self.default_params = (params or Params()).validate()
+        self._check_motors(self.default_params)
+        m = copy.copy(arena.model)
+        # Collisions end the episode and are detected geometrically: contact forces are never needed.
+        m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+        self._mjx_model = mjx.put_model(m)
+        self._data0 = mjx.make_data(self._mjx_model)
+        a = arena
+        self.num_agents = a.num_agents
+        self.num_rays = a.num_rays
+        self.obs_size = a.obs_size
+        self.action_size = 2
+        self._home = jnp.asarray(a.agent_home, jnp.float32)
+        self._qpos_adr = jnp.asarray(a.qpos_adr)
+        self._dof_adr = jnp.asarray(a.dof_adr)
+        self._ctrl_adr = jnp.asarray(a.ctrl_adr)
+        self._gear = jnp.asarray(a.gear, jnp.float32)
+        self._mass = jnp.asarray(a.agent_mass, jnp.float32)
+        self._radius = jnp.asarray(a.agent_radius, jnp.float32)
+        self._ray_angle = jnp.asarray(a.ray_angle, jnp.float32)
+        self._ray_offset = jnp.asarray(a.ray_offset, jnp.float32)
+        self._dt = a.timestep
+        f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+        self._arena_scene = Scene(f32(a.round_pos), f32(a.round_radius), f32(a.square_pos),
+                                  f32(a.square_half), f32(a.square_yaw))
+        self._static = Scene(f32(a.static_round_pos), f32(a.static_round_radius), f32(a.static_square_pos),
+                             f32(a.static_square_half), f32(a.static_square_yaw))
+        self._consts = EnvConsts(self._radius, a.map_size, a.start_area, a.start_radius, a.target_margin,
+                                 a.obstacle_area, a.obstacle_size_range)
+        others = np.array([[j for j in range(a.num_agents) if j != i] for i in range(a.num_agents)],
+                          np.int32).reshape(a.num_agents, a.num_agents - 1)
+        self._others = jnp.asarray(others)
+        self._check_layouts()
+
+    # ------------------------------------------------------------------ construction checks
+    def _check_motors(self, params: Params):
+        a = self.arena
+        need = a.agent_mass[:, None] * params.accel_max / a.timestep**2
+        if np.any(a.gear * a.ctrl_limit < need * (1 - 1e-6)):
+            raise ArenaError(
+                f"arena {a.path}: the agents' motors cannot apply the force the acceleration cap needs "
+                f"(mass x accel_max / timestep^2 = {need.max():.3g}); widen their ctrlrange or raise their gear."
+            )
+
+    def _check_layouts(self, samples: int = 256):
+        params = self.default_params
+        keys = jax.random.split(jax.random.PRNGKey(0), samples)
+
+        def one(k):
+            k1, k2, k3 = jax.random.split(k, 3)
+            start = _draw_start(k1, self._consts.start_area, self._consts.start_radius, self._radius,
+                                params.start_separation)
+            target = _draw_target(k2, self._consts.map_size, self._consts.target_margin)
+            obst = self._arena_scene if self._consts.obstacle_area is None else _draw_obstacles(
+                k3, self._arena_scene, self._consts.obstacle_area, self._consts.obstacle_size_range, start,
+                target, self._radius, params.start_clearance, params.target_clearance)
+            return layout_is_valid(Layout(obst, start, target), self._static, self._radius, self._consts.map_size,
+                                   params.start_clearance, params.start_separation, params.target_clearance)
+
+        rate = float(jnp.mean(jax.jit(jax.vmap(one))(keys)))
+        if rate < 0.02:
+            raise ArenaError(
+                f"arena {self.arena.path}: only {rate:.1%} of drawn layouts start without a collision; give the "
+                "agents room (a smaller start_radius or obstacle_size_range, a larger obstacle_area or map_size)."
+            )
+
+    # ------------------------------------------------------------------ helpers
+    def positions(self, state: State) -> jax.Array:
+        """Agents' world xy positions (n, 2)."""
+        return self._home + state.qpos[self._qpos_adr]
+
+    def velocities(self, state: State) -> jax.Array:
+        """Agents' velocities in units per step (n, 2)."""
+        return state.qvel[self._dof_adr] * self._dt
+
+    def scene(self, layout: Layout) -> Scene:
+        """All shapes of an episode: its randomised obstacles followed by the static walls."""
+        return layout.obstacles.concat(self._static)
+
+    def _observe(self, pos, vel, readings, target):
+        rel_target = target - pos
+        rel_others = (pos[self._others] - pos[:, None, :]).reshape(self.num_agents, -1)
+        return jnp.concatenate([rel_target, rel_others, readings, vel], axis=-1)
+
+    def _readings(self, pos, heading, scene):
+        return sensors.rangefinders(pos, heading, scene, self._ray_angle, self._ray_offset, self.arena.ray_range)
+
+    def collisions(self, pos, scene) -> jax.Array:
+        """Per agent: touching a shape, another agent, or the map's edge. (n,) bool."""
+        n = self.num_agents
+        hit_shape = sensors.clearance(pos, scene) < self._radius
+        gap = jnp.linalg.norm(pos[:, None] - pos[None], axis=-1)
+        hit_agent = jnp.any((gap < self._radius[:, None] + self._radius[None]) & ~jnp.eye(n, dtype=bool), axis=1)
+        outside = jnp.any(jnp.abs(pos) + self._radius[:, None] > self.arena.map_size / 2, axis=-1)
+        return hit_shape | hit_agent | outside
+
+    # ------------------------------------------------------------------ API
+    def reset(self, key: jax.Array, params: Params | None = None) -> State:
+        """Draw a new layout from ``key`` and return the episode's first state."""
+        params = self.default_params if params is None else params
+        layout = draw_layout(key, self._arena_scene, self._static, self._consts, params)
+        qpos = self._data0.qpos.at[self._qpos_adr].set(layout.start - self._home)
+        qvel = jnp.zeros_like(self._data0.qvel)
+        to_target = layout.target - layout.start
+        heading = jnp.arctan2(to_target[:, 1], to_target[:, 0])
+        readings = self._readings(layout.start, heading, self.scene(layout))
+        zeros = jnp.zeros((self.num_agents,))
+        pos = layout.start
+        return State(
+            qpos=qpos, qvel=qvel, heading=heading, layout=layout, t=jnp.int32(0),
+            obs=self._observe(pos, jnp.zeros_like(pos), readings, layout.target),
+            readings=readings, d_target=rewards.target_distance(pos, layout.target),
+            d_flock=rewards.flock_distance(pos), ep_return=zeros, ep_force=zeros, ep_flock=jnp.float32(0),
+        )
+
+    def step(self, state: State, action: jax.Array, params: Params | None = None) -> tuple[State, Step]:
+        """Apply ``action`` (n, 2) in [-1, 1] and advance one step (no reset at episode end)."""
+        params = self.default_params if params is None else params
+        action = jnp.clip(action, -1.0, 1.0)
+        force = (action[:, 0] + 1.0) / 2.0
+        angle = jnp.pi * action[:, 1]
+        direction = jnp.stack([jnp.cos(angle), jnp.sin(angle)], axis=-1)
+        vel = self.velocities(state)
+        want = vel + (force * params.accel_max)[:, None] * direction
+        speed = jnp.linalg.norm(want, axis=-1, keepdims=True)
+        new_vel = want * jnp.minimum(1.0, params.speed_max / jnp.maximum(speed, 1e-12))
+        # Motor force that gives exactly new_vel after one (semi-implicit Euler) MuJoCo step.
+        f = self._mass[:, None] * (new_vel - vel) / self._dt**2
+        ctrl = self._data0.ctrl.at[self._ctrl_adr].set(f / self._gear)
+        data = self._data0.replace(qpos=state.qpos, qvel=state.qvel, ctrl=ctrl)
+        data = mjx.step(self._mjx_model, data)
+        moved = state.replace(qpos=data.qpos, qvel=data.qvel)
+        pos = self.positions(moved)
+        vel = self.velocities(moved)
+        speed = jnp.linalg.norm(vel, axis=-1)
+        heading = jnp.where(speed > 1e-6, jnp.arctan2(vel[:, 1], vel[:, 0]),
+                            jnp.where(force > 0, angle, state.heading))
+        scene = self.scene(state.layout)
+        readings = self._readings(pos, heading, scene)
+        d_target = rewards.target_distance(pos, state.layout.target)
+        d_flock = rewards.flock_distance(pos)
+        terms = jnp.stack([
+            rewards.nav(state.d_target, d_target),
+            rewards.flock(state.d_flock, d_flock, params.th_flock),
+            rewards.col(readings, params.th_col),
+            rewards.cross(pos, params.th_cross),
+            rewards.time(self.num_agents),
+            rewards.stab(force),
+        ])
+        weights = params.weights() / self.arena.map_size
+        reward = weights @ terms
+        collided = self.collisions(pos, scene)
+        collision = jnp.any(collided)
+        success = jnp.all(d_target < params.d_arrive) & ~collision
+        terminated = success | collision
+        t = state.t + 1
+        truncated = (t >= params.max_steps) & ~terminated
+        new = moved.replace(
+            heading=heading, t=t, obs=self._observe(pos, vel, readings, state.layout.target), readings=readings,
+            d_target=d_target, d_flock=d_flock, ep_return=state.ep_return + reward,
+            ep_force=state.ep_force + force, ep_flock=state.ep_flock + d_flock.mean(),
+        )
+        info: dict[str, Any] = {f"reward/{name}": terms[i] for i, name in enumerate(rewards.TERMS)}
+        info.update({
+            "success": success, "collision": collision, "collided": collided, "force": force,
+            "episode/length": t, "episode/return": new.ep_return.mean(),
+            "episode/flock_distance": new.ep_flock / t, "episode/force": new.ep_force.mean(),
+        })
+        return new, Step(new.obs, reward, terminated, truncated, info)
+
+    def step_autoreset(self, key: jax.Array, state: State, action: jax.Array,
+                       params: Params | None = None) -> tuple[State, Step]:
+        """``step``, then start a new episode (layout drawn from ``key``) where this one ended.
+
+        ``info["final_obs"]`` keeps the true last observation, for bootstrapping at truncation.
+        """
+        new, out = self.step(state, action, params)
+        done = out.terminated | out.truncated
+        fresh = self.reset(key, params)
+        new = jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, new)
+        info = dict(out.info, final_obs=out.obs)
+        return new, out.replace(obs=new.obs, info=info)
+
+    def reset_batch(self, key: jax.Array, num_envs: int, params: Params | None = None) -> State:
+        """``num_envs`` independent first states, stacked along a leading axis."""
+        return jax.vmap(self.reset, in_axes=(0, None))(jax.random.split(key, num_envs), params)
+
+    def step_batch(self, state: State, action: jax.Array, params: Params | None = None) -> tuple[State, Step]:
+        """``step`` over a leading env axis; action (num_envs, n, 2)."""
+        return jax.vmap(self.step, in_axes=(0, 0, None))(state, action, params)
+
+    def step_autoreset_batch(self, key: jax.Array, state: State, action: jax.Array,
+                             params: Params | None = None) -> tuple[State, Step]:
+        """``step_autoreset`` over a leading env axis; one key per call, split per env."""
+        keys = jax.random.split(key, action.shape[0])
+        return jax.vmap(self.step_autoreset, in_axes=(0, 0, 0, None))(keys, state, action, params)

@@ -1,0 +1,158 @@
+"""The environment's contract: shapes, determinism, layouts, termination vs truncation."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import mjflock
+from mjflock import sensors
+
+
+@pytest.fixture(scope="module")
+def batch(env):
+    reset = jax.jit(lambda k: env.reset_batch(k, 256))
+    return reset(jax.random.PRNGKey(7))
+
+
+def test_observation_shape_and_layout(env, jit_reset):
+    s = jit_reset(jax.random.PRNGKey(0))
+    n, k = env.num_agents, env.num_rays
+    assert (n, k, env.obs_size) == (3, 7, 15)
+    assert s.obs.shape == (n, env.obs_size)
+    pos = np.asarray(env.positions(s))
+    np.testing.assert_allclose(s.obs[:, 0:2], np.asarray(s.layout.target) - pos, atol=1e-5)
+    np.testing.assert_allclose(s.obs[0, 2:4], pos[1] - pos[0], atol=1e-5)
+    np.testing.assert_allclose(s.obs[2, 4:6], pos[1] - pos[2], atol=1e-5)
+    np.testing.assert_allclose(s.obs[:, 2 * n:2 * n + k], s.readings)
+    np.testing.assert_array_equal(s.obs[:, -2:], 0.0)
+
+
+def test_no_episode_starts_in_collision(env, batch):
+    scenes = jax.vmap(env.scene)(batch.layout)
+    pos = jax.vmap(env.positions)(batch)
+    hit = jax.vmap(env.collisions)(pos, scenes)
+    assert not bool(hit.any())
+    gap = jax.vmap(sensors.clearance)(pos, scenes) - env.arena.agent_radius
+    assert float(gap.min()) >= env.default_params.start_clearance
+
+
+def test_layouts_are_redrawn(env, batch):
+    centres = np.asarray(batch.layout.obstacles.circle_pos)
+    assert np.unique(centres.reshape(len(centres), -1), axis=0).shape[0] == len(centres)
+    radius = np.asarray(batch.layout.obstacles.circle_radius)
+    lo, hi = env.arena.obstacle_size_range
+    assert radius.min() >= lo / 2 and radius.max() <= hi / 2 and radius.std() > 0.2
+    half = np.asarray(batch.layout.obstacles.box_half)
+    assert half.min() >= lo / 2 and half.max() <= hi / 2
+    area = env.arena.obstacle_area
+    assert np.abs(centres).max() <= area
+    target = np.asarray(batch.layout.target)
+    edge = env.arena.map_size / 2 - env.arena.target_margin
+    np.testing.assert_allclose(np.abs(target).max(axis=-1), edge, atol=1e-5)
+
+
+def test_same_key_same_trajectory_bit_for_bit(env, jit_reset, jit_step):
+    def rollout(seed):
+        s = jit_reset(jax.random.PRNGKey(seed))
+        obs = [np.asarray(s.obs)]
+        for t in range(20):
+            a = jax.random.uniform(jax.random.PRNGKey(t), (3, 2), minval=-1, maxval=1)
+            s, o = jit_step(s, a)
+            obs.append(np.asarray(o.obs))
+        return np.stack(obs)
+
+    a, b, c = rollout(3), rollout(3), rollout(4)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+def test_observations_finite_and_not_constant(env):
+    @jax.jit
+    def roll(key):
+        k0, k1, k2 = jax.random.split(key, 3)
+        s = env.reset_batch(k0, 64)
+
+        def body(s, k):
+            ka, kr = jax.random.split(k)
+            a = jax.random.uniform(ka, (64, 3, 2), minval=-1, maxval=1)
+            s, o = env.step_autoreset_batch(kr, s, a)
+            return s, (o.obs, o.reward)
+
+        return jax.lax.scan(body, s, jax.random.split(k1, 40))[1]
+
+    obs, reward = roll(jax.random.PRNGKey(1))
+    assert bool(jnp.isfinite(obs).all()) and bool(jnp.isfinite(reward).all())
+    flat = np.asarray(obs).reshape(-1, obs.shape[-1])
+    assert np.all(flat.std(axis=0) > 1e-3)
+
+
+def test_step_limit_truncates(env, jit_reset, jit_step):
+    # A layout with nothing to hit and the target far away: standing still until step 100.
+    s = jit_reset(jax.random.PRNGKey(0))
+    far = s.layout.obstacles.replace(circle_pos=s.layout.obstacles.circle_pos + 100,
+                                     box_pos=s.layout.obstacles.box_pos + 100)
+    s = s.replace(layout=s.layout.replace(obstacles=far))
+    still = jnp.stack([-jnp.ones(3), jnp.zeros(3)], axis=-1)  # |F| = 0
+    for t in range(100):
+        s, o = jit_step(s, still)
+        assert not bool(o.terminated)
+        assert bool(o.truncated) == (t == 99)
+    assert int(o.info["episode/length"]) == 100
+
+
+def test_collision_terminates_and_is_not_truncation(env, jit_reset, jit_step):
+    s = jit_reset(jax.random.PRNGKey(0))
+    # Put the first round obstacle just ahead of agent 0 and push agent 0 into it.
+    pos = env.positions(s)
+    obst = s.layout.obstacles
+    centre = pos[0] + jnp.array([obst.circle_radius[0] + 0.2 + 0.3, 0.0])
+    s = s.replace(layout=s.layout.replace(obstacles=obst.replace(circle_pos=obst.circle_pos.at[0].set(centre))))
+    push = jnp.array([[1.0, 0.0], [-1.0, 0.0], [-1.0, 0.0]])
+    s, o = jit_step(s, push)
+    assert bool(o.info["collision"]) and bool(o.terminated) and not bool(o.truncated)
+    assert bool(o.info["collided"][0]) and not bool(o.info["success"])
+
+
+def test_success_terminates(env, jit_reset, jit_step):
+    s = jit_reset(jax.random.PRNGKey(0))
+    target = env.positions(s).mean(axis=0)
+    s = s.replace(layout=s.layout.replace(target=target))
+    still = jnp.stack([-jnp.ones(3), jnp.zeros(3)], axis=-1)
+    s, o = jit_step(s, still)
+    assert bool(o.info["success"]) and bool(o.terminated) and not bool(o.truncated)
+
+
+def test_autoreset_starts_new_episode_and_keeps_final_obs(env, jit_reset):
+    s = jit_reset(jax.random.PRNGKey(0))
+    s = s.replace(layout=s.layout.replace(target=env.positions(s).mean(axis=0)))
+    still = jnp.stack([-jnp.ones(3), jnp.zeros(3)], axis=-1)
+    s2, o = jax.jit(env.step_autoreset)(jax.random.PRNGKey(5), s, still)
+    assert bool(o.terminated) and int(s2.t) == 0
+    np.testing.assert_array_equal(o.obs, s2.obs)
+    assert not np.allclose(o.info["final_obs"], o.obs)
+
+
+def test_params_refuse_nonsense():
+    with pytest.raises(ValueError, match="max_steps"):
+        mjflock.Params(max_steps=0).validate()
+    with pytest.raises(ValueError, match="speed_max"):
+        mjflock.Params(speed_max=-1.0).validate()
+
+
+def test_params_are_traced_without_recompiling(env):
+    calls = []
+
+    @jax.jit
+    def f(params, key):
+        calls.append(1)
+        s = env.reset(key, params)
+        return env.step(s, jnp.zeros((3, 2)), params)[1].reward
+
+    p = env.default_params
+    r1 = f(p, jax.random.PRNGKey(0))
+    r2 = f(dataclasses.replace(p, w_time=100.0), jax.random.PRNGKey(0))
+    assert len(calls) == 1
+    assert not np.allclose(r1, r2)
