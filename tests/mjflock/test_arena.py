@@ -1,0 +1,176 @@
+"""The arena contract: a broken arena gets one clear ArenaError, a user's own arena just works.
+
+Every arena here is assets/flocking.xml with a small edit to its text, so each test shows what breaks.
+"""
+
+import re
+
+import jax
+import numpy as np
+import pytest
+
+import mjflock
+from mjflock.reference import CReference
+
+FLOCKING = (mjflock.ASSETS / "flocking.xml").read_text()
+
+
+def replace(xml: str, old: str, new: str) -> str:
+    assert old in xml, f"the edit expects {old!r} in the arena"
+    return xml.replace(old, new)
+
+
+def drop(xml: str, pattern: str) -> str:
+    """The arena without every line that matches ``pattern`` (a regex)."""
+    lines = xml.splitlines(keepends=True)
+    kept = [line for line in lines if not re.search(pattern, line)]
+    assert len(kept) < len(lines), f"the edit expects a line matching {pattern!r}"
+    return "".join(kept)
+
+
+def with_rays(xml: str, num_rays: int) -> str:
+    """The arena with every agent's rangefinders replaced by ``num_rays`` rays spread over -90..90 degrees."""
+    xml = drop(xml, r'name="agent\d+_rf\d+"')
+    angles = np.radians(np.linspace(-90, 90, num_rays))
+    agents = re.findall(r'<geom name="(agent\d+)"/>', xml)
+    for agent in agents:
+        sites = "".join(f'\n      <site name="{agent}_rf{k}" zaxis="{np.cos(a):.6f} {np.sin(a):.6f} 0"/>'
+                        for k, a in enumerate(angles))
+        xml = replace(xml, f'<geom name="{agent}"/>', f'<geom name="{agent}"/>{sites}')
+    sensors = "".join(f'\n    <rangefinder site="{agent}_rf{k}" cutoff="5"/>'
+                      for agent in agents for k in range(num_rays))
+    return replace(xml, "<sensor>", f"<sensor>{sensors}")
+
+
+def without_agent2(xml: str) -> str:
+    xml = re.sub(r'\s*<body name="agent2".*?</body>', "", xml, flags=re.DOTALL)
+    return drop(xml, r'"agent2[_"]')
+
+
+def refused(xml: str, match: str) -> str:
+    """Load ``xml`` expecting an ArenaError matching ``match``; the message is one sentence."""
+    with pytest.raises(mjflock.ArenaError, match=match) as err:
+        mjflock.load_arena(xml)
+    msg = str(err.value)
+    assert "\n" not in msg and msg.endswith("."), msg
+    return msg
+
+
+def test_the_shipped_arena_loads():
+    arena = mjflock.load_arena(FLOCKING)
+    assert (arena.num_agents, arena.num_rays, arena.num_obstacles, arena.map_size) == (3, 7, 10, 36.0)
+    np.testing.assert_allclose(np.degrees(arena.ray_angle), np.arange(-90, 91, 30), atol=1e-4)
+    assert arena.ray_range == 5.0
+
+
+@pytest.mark.parametrize("xml, match", [
+    pytest.param(replace(FLOCKING, "</worldbody>", ""), r"is not valid MJCF \(.+\); fix the XML", id="malformed-xml"),
+    pytest.param(drop(FLOCKING, r'<site name="target"'), r'has no target; add <site name="target"', id="no-target"),
+    pytest.param(drop(FLOCKING, r'(joint|motor) name="agent1_[xy]"'),
+                 r"agent1 has no slide joint 'agent1_x'; give each agent body two slide joints", id="agent-without-joints"),
+    pytest.param(drop(FLOCKING, r'<motor name="agent2_'),
+                 r"joint 'agent2_x' needs exactly one motor \(found 0\); add <motor joint=\"agent2_x\"/>",
+                 id="agent-without-motors"),
+    pytest.param(drop(FLOCKING, r'name="agent\d_rf\d"'), r"agent0 has no rangefinders; add sites agent0_rf0",
+                 id="no-rangefinders"),
+    pytest.param(replace(FLOCKING, '<rangefinder name="agent1_rf3" site="agent1_rf3" cutoff="5"/>',
+                         '<rangefinder name="agent1_rf3" site="agent1_rf3"/>'),
+                 r"rangefinder on 'agent1_rf3' has no cutoff; set cutoff to its maximum range", id="no-cutoff"),
+    pytest.param(replace(FLOCKING, '<geom name="obstacle_round2" type="capsule" size="2 1"/>',
+                         '<geom name="obstacle_round2" type="cylinder" size="2 1"/>'),
+                 r"'obstacle_round2' is a cylinder, which MJX's ray casting cannot see .* vertical capsule",
+                 id="cylinder"),
+    pytest.param(replace(FLOCKING, '<geom name="obstacle_round2" type="capsule" size="2 1"/>',
+                         '<geom name="obstacle_round2" type="ellipsoid" size="2 2 1"/>'),
+                 r"'obstacle_round2' has type ellipsoid, which mjflock's rangefinders do not support; use a sphere",
+                 id="ellipsoid"),
+    pytest.param(drop(FLOCKING, r'<numeric name="map_size"'), r'has no <numeric name="map_size">: add it inside <custom>',
+                 id="no-map-size"),
+])
+def test_broken_arena_is_refused_with_one_clear_error(xml, match):
+    refused(xml, match)
+
+
+def test_cylinder_error_says_why_and_what_to_use():
+    xml = replace(FLOCKING, '<geom name="obstacle_square4" type="box" size="2 2 1"/>',
+                  '<geom name="obstacle_square4" type="cylinder" size="2 1"/>')
+    msg = refused(xml, "cylinder")
+    assert "MJX" in msg and "rays pass through it" in msg and "capsule" in msg
+
+
+def test_unknown_arena_name_lists_the_shipped_ones():
+    shipped = sorted(p.stem for p in mjflock.ASSETS.glob("*.xml"))
+    assert "flocking" in shipped
+    with pytest.raises(mjflock.ArenaError, match="no arena file 'flockng'") as err:
+        mjflock.make("flockng")
+    assert all(name in str(err.value) for name in shipped)
+
+
+def test_infeasible_layout_is_refused_before_training():
+    # Obstacles 20 to 22 wide drawn within 12 of the centre: the start area is almost always covered.
+    xml = replace(FLOCKING, '<numeric name="obstacle_size_range" data="3 5"/>',
+                  '<numeric name="obstacle_size_range" data="20 22"/>')
+    mjflock.load_arena(xml)  # the arena itself is well-formed
+    with pytest.raises(mjflock.ArenaError, match=r"only \d+\.\d% of drawn layouts start without a collision; give"):
+        mjflock.make(xml)
+
+
+@pytest.fixture
+def registry(monkeypatch):
+    """An empty arena registry for one test, so registrations do not leak into others."""
+    monkeypatch.setattr(mjflock, "_REGISTRY", {})
+
+
+def test_register_round_trip_and_errors(registry, tmp_path):
+    path = tmp_path / "two_agents.xml"
+    path.write_text(without_agent2(FLOCKING))
+    mjflock.register("two_agents", path)
+    mjflock.register("eleven_rays", lambda: with_rays(FLOCKING, 11))
+    names = mjflock.registered()
+    assert names["two_agents"] == str(path) and names["flocking"].endswith("flocking.xml")
+    assert "eleven_rays" in names
+    assert mjflock.resolve_arena("two_agents").num_agents == 2
+    assert mjflock.resolve_arena("eleven_rays").num_rays == 11
+
+    with pytest.raises(ValueError, match="an arena named 'two_agents' is already registered; pass overwrite=True"):
+        mjflock.register("two_agents", path)
+    mjflock.register("two_agents", mjflock.ASSETS / "flocking.xml", overwrite=True)
+    assert mjflock.resolve_arena("two_agents").num_agents == 3
+    with pytest.raises(mjflock.ArenaError, match="no MJCF file at '.*missing.xml'"):
+        mjflock.register("missing", tmp_path / "missing.xml")
+    assert "missing" not in mjflock.registered()
+
+
+@pytest.mark.parametrize("num_agents, num_rays", [(3, 11), (2, 5)])
+def test_users_arena_just_works(registry, tmp_path, num_agents, num_rays):
+    """Other ray counts and flock sizes: register, make by name, reset and step; rays match mj_ray."""
+    xml = FLOCKING if num_agents == 3 else without_agent2(FLOCKING)
+    path = tmp_path / "mine.xml"
+    path.write_text(with_rays(xml, num_rays))
+    mjflock.register("mine", path)
+    env = mjflock.make("mine")
+    n, k = num_agents, num_rays
+    assert (env.num_agents, env.num_rays, env.obs_size) == (n, k, 2 + 2 * (n - 1) + k + 2)
+    np.testing.assert_allclose(env.arena.ray_angle, np.radians(np.linspace(-90, 90, k)), atol=1e-5)
+
+    @jax.jit
+    def reset_and_step(key):
+        s = env.reset(key)
+        a = jax.random.uniform(jax.random.fold_in(key, 1), (n, 2), minval=-1, maxval=1)
+        return s, *env.step(s, a)
+
+    s0, s1, out = reset_and_step(jax.random.PRNGKey(0))
+    assert s0.readings.shape == s1.readings.shape == (n, k)
+    assert out.obs.shape == (n, env.obs_size) and out.reward.shape == (n,)
+    np.testing.assert_array_equal(out.obs[:, 2 * n:2 * n + k], s1.readings)
+    assert out.info["reward/cross"].shape == (n,) and np.isfinite(np.asarray(out.reward)).all()
+
+    ref = CReference(env.arena)
+    ref.place(s1.layout.obstacles)
+    hits = 0
+    for s in (s0, s1):
+        ref.set_state(np.asarray(s.qpos, np.float64), np.asarray(s.qvel, np.float64))
+        expected = ref.rangefinders(np.asarray(env.positions(s)), np.asarray(s.heading))
+        np.testing.assert_allclose(s.readings, expected, atol=2e-5)
+        hits += int((expected < env.arena.ray_range).sum())
+    assert hits > 0, "no ray hit anything: the comparison with mj_ray would mean little"
