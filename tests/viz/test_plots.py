@@ -1,0 +1,89 @@
+"""Learning-curve plots from tiny synthetic run folders."""
+
+import json
+import struct
+
+import numpy as np
+import pytest
+import tyro
+
+from viz import plots
+
+
+def write_run(folder, algo, rows):
+    folder.mkdir(parents=True)
+    (folder / "config.json").write_text(json.dumps({"algo": algo}))
+    (folder / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    return folder
+
+
+def eval_row(seed, episodes, success, ret, **extra):
+    return {"kind": "eval", "seed": seed, "episodes": episodes, "eval/success_rate": success, "eval/return": ret,
+            "eval/flock_distance": 1.8, "eval/length": 47, "eval/force": 50, **extra}
+
+
+@pytest.fixture
+def runs(tmp_path):
+    a = write_run(tmp_path / "pwd", "pwd", [
+        eval_row(0, 0, 0.2, -3.0), eval_row(1, 0, 0.4, -1.0), {"kind": "train", "loss/critic": 0.5},
+        eval_row(0, 100, 0.6, -0.5), eval_row(1, 100, 0.8, 0.5),
+        eval_row(0, 100, 0.5, -0.2, algo="maddpg"),  # a folder may hold several algorithms
+    ])
+    b = write_run(tmp_path / "maddpg", "maddpg", [eval_row(3, 0, 0.1, -4.0), eval_row(3, 100, 0.7, -1.0)])
+    return a, b
+
+
+def png_size(path):
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR"
+    return struct.unpack(">II", data[16:24])
+
+
+def test_t_interval_by_hand():
+    # 0.2 and 0.4: mean 0.3, sample std 0.1414, t(0.975, 1 dof) = 12.706 -> half width 12.706 * 0.1414 / sqrt(2) = 1.2706
+    mean, low, high = plots.t_interval([0.2, 0.4])
+    assert mean == pytest.approx(0.3)
+    assert (high - mean) == pytest.approx(1.27062, abs=1e-4) and (mean - low) == pytest.approx(1.27062, abs=1e-4)
+    assert np.isnan(plots.t_interval([0.5])[1])
+
+
+def test_curves_group_by_algorithm_and_seed(runs):
+    rows = plots.load_runs(runs)
+    assert len(rows) == 7
+    c = plots.curves(rows, "eval/success_rate")
+    assert sorted(c) == ["maddpg", "pwd"]
+    np.testing.assert_allclose(c["pwd"][:, [0, 1, 4]], [[0, 0.3, 2], [100, 0.7, 2]])
+    # maddpg: seed 3 of one folder and seed 0 of the other are two seeds at 100 episodes
+    np.testing.assert_allclose(c["maddpg"][:, [0, 1, 4]], [[0, 0.1, 1], [100, 0.6, 2]])
+
+
+def test_cli_writes_a_png_of_the_expected_size(runs, tmp_path):
+    out = tmp_path / "figs" / "fig.png"
+    args = tyro.cli(plots.Args, args=[str(runs[0]), str(runs[1]), "--out", str(out), "--dpi", "50"])
+    assert plots.main(args) == out
+    assert png_size(out) == (2 * 5 * 50, 4 * 50)
+    args = tyro.cli(plots.Args, args=[str(runs[0]), "--out", str(out), "--metrics", "eval/success_rate",
+                                      "eval/return", "eval/flock_distance", "--dpi", "40"])
+    plots.main(args)
+    assert png_size(out) == (3 * 5 * 40, 4 * 40)
+
+
+def test_figure_has_one_curve_per_algorithm_and_the_papers_axes(runs):
+    fig = plots.plot(plots.load_runs(runs))
+    success, reward = fig.axes
+    assert [line.get_label() for line in success.get_lines()] == ["maddpg (2 seeds)", "pwd (2 seeds)"]
+    assert success.get_yscale() == "function" and reward.get_yscale() == "symlog"
+    assert success.yaxis.get_transform().transform([0.5 ** 5])[0] == pytest.approx(0.5)
+
+
+def test_bad_folders_are_refused(tmp_path, runs):
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(plots.RunError, match="has no metrics.jsonl"):
+        plots.load_runs([tmp_path / "empty"])
+    bad = write_run(tmp_path / "bad", "pwd", [{"kind": "eval", "episodes": 0, "eval/success_rate": 0.1}])
+    with pytest.raises(plots.RunError, match="without seed"):
+        plots.load_runs([bad])
+    with pytest.raises(plots.RunError, match="no evaluation row holds 'eval/nope'"):
+        plots.plot(plots.load_runs(runs), metrics=("eval/nope",))
+    with pytest.raises(plots.RunError, match="at least one run folder"):
+        plots.main(plots.Args(runs=()))
