@@ -1,0 +1,125 @@
+"""Exports of a run folder: TensorBoard event files read back record by record, marl-eval's JSON layout."""
+
+import json
+import struct
+from collections import defaultdict
+
+import pytest
+from tensorboardX.proto.event_pb2 import Event
+from tensorboardX.record_writer import masked_crc32c
+
+from training.export import ExportError, export_marl_eval, main, write_tensorboard
+
+
+def _eval(seed, env_steps, point, success, ret, algo="pwd"):
+    return {"kind": "eval", "algo": algo, "seed": seed, "episodes": env_steps // 50, "env_steps": env_steps,
+            "point": point, "eval/success_rate": success, "eval/return": ret, "eval/flock_distance": 1.9,
+            "eval/length": 47.0, "eval/force": 50.0}
+
+
+def _train(seed, env_steps, ret, algo="pwd"):
+    return {"kind": "train", "algo": algo, "seed": seed, "episodes": env_steps // 50, "env_steps": env_steps,
+            "charts/episode_return": ret, "loss/critic": 0.5, "loss/actor": -1.0, "sps": 1000}
+
+
+def _run(path, algo="pwd", arena="assets/flocking.xml", seeds=(0, 1), final=True):
+    path.mkdir()
+    (path / "config.json").write_text(json.dumps({"algo": algo, "arena": arena}))
+    rows = []
+    for s in seeds:
+        rows += [_eval(s, 0, "pretrain", 0.1 + s, -3.0, algo), _train(s, 100, -2.5, algo), _train(s, 200, -2.0, algo),
+                 _eval(s, 200, "periodic", 0.5 + s, [-1.5, -0.5], algo)]
+        if final:
+            rows.append(_eval(s, 300, "final", 0.9 + s, -0.25, algo))
+    (path / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    return path
+
+
+def _read_scalars(logdir):
+    """Every scalar in a folder's event files, checking each TFRecord's length and data CRCs."""
+    scalars = defaultdict(list)
+    files = sorted(logdir.glob("events.out.tfevents.*"))
+    for path in files:
+        data, i = path.read_bytes(), 0
+        while i < len(data):
+            header = data[i:i + 8]
+            (length,) = struct.unpack("Q", header)
+            assert struct.unpack("I", data[i + 8:i + 12])[0] == masked_crc32c(header)
+            body = data[i + 12:i + 12 + length]
+            assert struct.unpack("I", data[i + 12 + length:i + 16 + length])[0] == masked_crc32c(body)
+            i += 16 + length
+            event = Event.FromString(body)
+            for value in event.summary.value:
+                scalars[value.tag].append((event.step, value.simple_value))
+    return len(files), dict(scalars)
+
+
+def test_tensorboard_one_run_per_seed_read_back(tmp_path):
+    run = _run(tmp_path / "run")
+    out = write_tensorboard(run)
+    assert out == run / "tensorboard" and sorted(p.name for p in out.iterdir()) == ["seed0", "seed1"]
+    n_files, scalars = _read_scalars(out / "seed1")
+    assert n_files == 1
+    assert scalars["eval/success_rate"] == [(0, pytest.approx(1.1)), (200, pytest.approx(1.5)), (300, pytest.approx(1.9))]
+    assert scalars["charts/episode_return"] == [(100, -2.5), (200, -2.0)]
+    assert scalars["train/sps"] == [(100, 1000.0), (200, 1000.0)]
+    assert scalars["eval/return"] == [(0, -3.0), (200, -1.0), (300, -0.25)], "a list is logged as its mean"
+    assert not {"seed", "episodes", "env_steps", "train/seed", "eval/point"} & set(scalars)
+    (earlier,) = (out / "seed1").glob("events.out.tfevents.*")
+    earlier.rename(earlier.with_name("events.out.tfevents.1000000000.earlier-export"))
+    write_tensorboard(run)
+    assert _read_scalars(out / "seed1") == (n_files, scalars), "a second export must replace, not append"
+
+
+def test_marl_eval_layout(tmp_path):
+    runs = [_run(tmp_path / "a"), _run(tmp_path / "b", algo="maddpg", arena="flocking", seeds=(0,))]
+    data = export_marl_eval(runs, tmp_path / "out" / "results.json")
+    assert json.loads((tmp_path / "out" / "results.json").read_text()) == data
+    assert list(data) == ["mjflock"] and list(data["mjflock"]) == ["flocking"]
+    assert sorted(data["mjflock"]["flocking"]) == ["maddpg", "pwd"]
+    assert sorted(data["mjflock"]["flocking"]["pwd"]) == ["seed_0", "seed_1"]
+    seed1 = data["mjflock"]["flocking"]["pwd"]["seed_1"]
+    assert list(seed1) == ["step_0", "step_1", "step_2", "absolute_metrics"], "marl-eval reads the last key as absolute"
+    assert [seed1[f"step_{i}"]["step_count"] for i in range(3)] == [0, 200, 300]
+    assert seed1["step_1"] == {"step_count": 200, "success_rate": [1.5], "return": [-1.5, -0.5], "flock_distance": [1.9],
+                               "length": [47.0], "force": [50.0]}
+    assert seed1["absolute_metrics"] == {"success_rate": [1.9], "return": [-0.25], "flock_distance": [1.9],
+                                         "length": [47.0], "force": [50.0]}
+    named = export_marl_eval(runs[:1], tmp_path / "named.json", env_name="env", task_name="wide")
+    assert list(named["env"]) == ["wide"]
+
+
+def test_corrupt_line_is_refused_with_its_number(tmp_path):
+    run = _run(tmp_path / "run")
+    lines = (run / "metrics.jsonl").read_text().splitlines()
+    lines[2] = lines[2][:20]
+    (run / "metrics.jsonl").write_text("\n".join(lines) + "\n")
+    with pytest.raises(ExportError, match=r"metrics\.jsonl, line 3: not valid JSON"):
+        write_tensorboard(run)
+    with pytest.raises(SystemExit, match=r"line 3: not valid JSON"):
+        main(["marl-eval", str(run), "--out", str(tmp_path / "x.json")])
+    lines[2] = json.dumps({"kind": "train", "episodes": 3})
+    (run / "metrics.jsonl").write_text("\n".join(lines) + "\n")
+    with pytest.raises(ExportError, match=r"line 3: every row needs an integer \"seed\""):
+        write_tensorboard(run)
+
+
+def test_refuses_what_it_cannot_export(tmp_path):
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ExportError, match="has no metrics.jsonl"):
+        write_tensorboard(tmp_path / "empty")
+    unfinished = _run(tmp_path / "unfinished", final=False)
+    with pytest.raises(ExportError, match="seed 0 has 0 evaluation rows with \"point\": \"final\""):
+        export_marl_eval([unfinished], tmp_path / "x.json")
+    done = _run(tmp_path / "done")
+    with pytest.raises(ExportError, match="pwd seed 0 on flocking appears in both"):
+        export_marl_eval([done, done], tmp_path / "x.json")
+
+
+def test_cli(tmp_path, capsys):
+    run = _run(tmp_path / "run")
+    main(["tensorboard", str(run)])
+    assert (run / "tensorboard" / "seed0").is_dir()
+    main(["marl-eval", str(run), "--out", str(tmp_path / "r.json")])
+    assert "2 runs" in capsys.readouterr().out
+    assert "seed_1" in json.loads((tmp_path / "r.json").read_text())["mjflock"]["flocking"]["pwd"]

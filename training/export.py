@@ -1,0 +1,233 @@
+"""Training metrics where people look at them: TensorBoard event files and marl-eval's JSON.
+
+A run folder, as training writes it, holds ``config.json`` (a dict with ``"algo"`` and ``"arena"``)
+and ``metrics.jsonl``: one JSON object per line, ``"kind": "train"`` or ``"kind": "eval"``, each with
+``"algo"``, ``"seed"``, ``"episodes"``, ``"env_steps"`` and metrics (``"eval/success_rate"``,
+``"loss/critic"``, ...). Evaluation rows say when they were taken in ``"point"`` (``"pretrain"``,
+``"periodic"``, ``"midterm"``, ``"final"``).
+
+    python -m training.export tensorboard RUN_DIR
+    python -m training.export marl-eval RUN_DIR [RUN_DIR ...] --out results.json
+
+then ``tensorboard --logdir RUN_DIR/tensorboard`` (one TensorBoard run per seed), or hand
+``results.json`` to marl-eval's ``data_process_pipeline``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import tyro
+
+AXES = ("seed", "episodes", "env_steps")
+"""Row keys that place a row (its seed and step) rather than measure anything."""
+
+
+class ExportError(ValueError):
+    """A run folder or metrics file that cannot be exported, with one sentence saying why."""
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def read_metrics(run_dir: str | os.PathLike) -> list[tuple[int, dict[str, Any]]]:
+    """``(line number, row)`` for every non-blank line of ``run_dir/metrics.jsonl``.
+
+    Raises :class:`ExportError` for a missing file, a line that is not a JSON object, or a row
+    without an integer ``"seed"``, a ``"kind"`` and a numeric ``"env_steps"`` or ``"episodes"``.
+    """
+    path = Path(run_dir) / "metrics.jsonl"
+    if not path.is_file():
+        raise ExportError(f"{run_dir} has no metrics.jsonl: pass a run folder that training wrote "
+                          "(it holds config.json and metrics.jsonl).")
+    rows = []
+    with path.open() as f:
+        for lineno, line in enumerate(f, 1):
+            if not line.strip():
+                continue
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError as e:
+                raise ExportError(f"{path}, line {lineno}: not valid JSON ({e.msg}); repair or delete that line.") from None
+            if not isinstance(row, dict):
+                raise ExportError(f"{path}, line {lineno}: expected a JSON object, got {type(row).__name__}.")
+            if not isinstance(row.get("seed"), int) or isinstance(row.get("seed"), bool) or "kind" not in row:
+                raise ExportError(f"{path}, line {lineno}: every row needs an integer \"seed\" and a \"kind\".")
+            if not (_is_number(row.get("env_steps")) or _is_number(row.get("episodes"))):
+                raise ExportError(f"{path}, line {lineno}: the row has neither \"env_steps\" nor \"episodes\" "
+                                  "to place it on a step axis.")
+            rows.append((lineno, row))
+    return rows
+
+
+def read_config(run_dir: str | os.PathLike) -> dict[str, Any]:
+    """``run_dir/config.json`` as a dict; :class:`ExportError` if it is missing or not a JSON object."""
+    path = Path(run_dir) / "config.json"
+    if not path.is_file():
+        raise ExportError(f"{run_dir} has no config.json: pass a run folder that training wrote.")
+    try:
+        config = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ExportError(f"{path}: not valid JSON ({e.msg} at line {e.lineno}).") from None
+    if not isinstance(config, dict):
+        raise ExportError(f"{path}: expected a JSON object, got {type(config).__name__}.")
+    return config
+
+
+def _step(row: dict[str, Any]) -> int:
+    return int(row["env_steps"] if _is_number(row.get("env_steps")) else row["episodes"])
+
+
+def _scalars(row: dict[str, Any]) -> Iterable[tuple[str, float]]:
+    for key, value in row.items():
+        if isinstance(value, list) and value and all(_is_number(v) for v in value):
+            value = sum(value) / len(value)
+        if key in AXES or not _is_number(value):
+            continue
+        # Namespaced keys ("eval/...", "loss/...") are tags already; bare ones get their row's kind.
+        yield (key if "/" in key else f"{row['kind']}/{key}"), float(value)
+
+
+def _by_seed(rows: list[tuple[int, dict]]) -> dict[int, list[tuple[int, dict]]]:
+    groups: dict[int, list[tuple[int, dict]]] = {}
+    for lineno, row in rows:
+        groups.setdefault(row["seed"], []).append((lineno, row))
+    return groups
+
+
+def write_tensorboard(run_dir: str | os.PathLike) -> Path:
+    """Write ``run_dir/metrics.jsonl`` as TensorBoard event files; returns ``run_dir/tensorboard``.
+
+    One TensorBoard run per seed (``tensorboard/seed<k>/``), so seeds overlay on one chart. Every
+    numeric key of a row except :data:`AXES` becomes a scalar (a list of numbers, e.g. one per evaluation
+    episode, its mean): namespaced keys keep their name as tag (``eval/success_rate``), bare ones are
+    prefixed with the row's kind (``train/sps``); strings and booleans are left out. The step is the
+    row's ``env_steps``, or its ``episodes`` where it has none. Event files a previous export left in a
+    seed's folder are replaced, so exporting again after more training gives no duplicate points.
+    """
+    try:
+        from tensorboardX import SummaryWriter
+    except ImportError as e:
+        raise ImportError("write_tensorboard needs tensorboardX: pip install 'mjflock[tensorboard]'.") from e
+    rows = read_metrics(run_dir)
+    out = Path(run_dir) / "tensorboard"
+    for seed, seed_rows in _by_seed(rows).items():
+        logdir = out / f"seed{seed}"
+        for old in logdir.glob("events.out.tfevents.*"):
+            old.unlink()
+        with SummaryWriter(str(logdir)) as writer:
+            for _, row in seed_rows:
+                step = _step(row)
+                for tag, value in _scalars(row):
+                    writer.add_scalar(tag, value, step)
+    return out
+
+
+def _marl_metrics(row: dict[str, Any], where: str) -> dict[str, list[float]]:
+    metrics = {}
+    for key, value in row.items():
+        if not key.startswith("eval/"):
+            continue
+        values = value if isinstance(value, list) else [value]
+        if not values or not all(_is_number(v) for v in values):
+            raise ExportError(f"{where}: \"{key}\" must be a number or a list of numbers, got {value!r}.")
+        metrics[key.removeprefix("eval/")] = [float(v) for v in values]
+    return metrics
+
+
+def _task_of(config: dict[str, Any], run_dir) -> str:
+    arena = config.get("arena")
+    if not isinstance(arena, str) or not arena:
+        raise ExportError(f"{run_dir}/config.json names no \"arena\"; pass task_name (--task-name) instead.")
+    return Path(arena).stem if arena.endswith(".xml") else arena
+
+
+def export_marl_eval(run_dirs: Sequence[str | os.PathLike], out_path: str | os.PathLike, env_name: str = "mjflock",
+                     task_name: str | None = None) -> dict[str, Any]:
+    """Write the evaluation rows of run folders as marl-eval's raw-data JSON; returns the same dict.
+
+    Layout: ``{env_name: {task: {algo: {"seed_<k>": {"step_<i>": {"step_count": env_steps,
+    metric: [values]}, ..., "absolute_metrics": {metric: [values]}}}}}}``. The task is ``task_name``,
+    or the arena in each run's config.json. Steps are the seed's ``"kind": "eval"`` rows in order of
+    ``env_steps``; ``absolute_metrics`` is its ``"point": "final"`` row, which every run needs. Metric
+    names lose their ``eval/`` prefix (``success_rate``, ``return``, ``flock_distance``, ``length``,
+    ``force``), so marl-eval's ``metrics_to_normalize=["return"]`` applies; a metric holding a list
+    (one value per episode) is kept as that list. marl-eval wants every run of an environment to have
+    as many steps as the others: check with its ``DiagnoseData`` when runs differ.
+    """
+    if not run_dirs:
+        raise ExportError("export_marl_eval: pass at least one run folder.")
+    data: dict[str, Any] = {env_name: {}}
+    origin: dict[tuple, str] = {}
+    for run_dir in run_dirs:
+        config = read_config(run_dir)
+        task = task_name or _task_of(config, run_dir)
+        path = Path(run_dir) / "metrics.jsonl"
+        evals = [(n, r) for n, r in read_metrics(run_dir) if r["kind"] == "eval"]
+        if not evals:
+            raise ExportError(f"{path} has no evaluation rows (\"kind\": \"eval\"): nothing to export.")
+        for seed, rows in _by_seed(evals).items():
+            algo = rows[0][1].get("algo", config.get("algo"))
+            if not isinstance(algo, str) or not algo:
+                raise ExportError(f"{path}: seed {seed} has no \"algo\" in its rows or in config.json.")
+            finals = [n for n, r in rows if r.get("point") == "final"]
+            if len(finals) != 1:
+                raise ExportError(f"{path}: seed {seed} has {len(finals)} evaluation rows with \"point\": \"final\" "
+                                  f"(lines {finals}); marl-eval's absolute metrics need exactly one: export finished runs.")
+            key = (task, algo, seed)
+            if key in origin:
+                raise ExportError(f"{algo} seed {seed} on {task} appears in both {origin[key]} and {run_dir}: "
+                                  "pass each run once.")
+            origin[key] = str(run_dir)
+            for lineno, row in rows:
+                if not _is_number(row.get("env_steps")):
+                    raise ExportError(f"{path}, line {lineno}: evaluation rows need \"env_steps\" (marl-eval's step_count).")
+            run: dict[str, Any] = {}
+            for i, (lineno, row) in enumerate(sorted(rows, key=lambda nr: nr[1]["env_steps"])):
+                run[f"step_{i}"] = {"step_count": int(row["env_steps"]), **_marl_metrics(row, f"{path}, line {lineno}")}
+            final = next(r for n, r in rows if n == finals[0])
+            run["absolute_metrics"] = _marl_metrics(final, f"{path}, line {finals[0]}")
+            data[env_name].setdefault(task, {}).setdefault(algo, {})[f"seed_{seed}"] = run
+    out_path = Path(out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    out_path.write_text(json.dumps(data, indent=2) + "\n")
+    return data
+
+
+def _cli_tensorboard(run_dir: tyro.conf.Positional[Path]) -> None:
+    """Write RUN_DIR/tensorboard/seed<k>/ event files from RUN_DIR/metrics.jsonl."""
+    out = write_tensorboard(run_dir)
+    print(f"wrote {out}; view it with: tensorboard --logdir {out}")
+
+
+def _cli_marl_eval(run_dirs: tyro.conf.Positional[tuple[Path, ...]], out: Path, env_name: str = "mjflock",
+                   task_name: str | None = None) -> None:
+    """Write the evaluation rows of one or more run folders as marl-eval's raw-data JSON.
+
+    Args:
+        run_dirs: run folders, each with config.json and metrics.jsonl.
+        out: the JSON file to write.
+        env_name: the environment level of the layout.
+        task_name: the task level; by default each run's arena.
+    """
+    data = export_marl_eval(run_dirs, out, env_name, task_name)
+    runs = sum(len(seeds) for algos in data[env_name].values() for seeds in algos.values())
+    print(f"wrote {out}: {runs} runs (task, algorithm, seed) from {len(run_dirs)} run folder(s)")
+
+
+def main(args: Sequence[str] | None = None) -> None:
+    """The command line: ``tensorboard RUN_DIR`` or ``marl-eval RUN_DIR [RUN_DIR ...] --out FILE``."""
+    try:
+        tyro.extras.subcommand_cli_from_dict({"tensorboard": _cli_tensorboard, "marl-eval": _cli_marl_eval},
+                                             prog="python -m training.export", args=args)
+    except ExportError as e:
+        raise SystemExit(f"error: {e}") from None
+
+
+if __name__ == "__main__":
+    main()
