@@ -1,0 +1,326 @@
+"""One learning run as pure JAX: MADDPG's update, a pretraining phase on demonstrations, evaluation.
+
+Every method in ``training/`` is this learner with a different :class:`Switches` value. The switches
+are traced numbers, not Python branches, so runs of different methods batch like seeds: the runner
+``jax.vmap``s ``pretrain_chunk`` / ``online_chunk`` over a leading run axis and one program trains a
+whole comparison. Each chunk is a ``lax.scan``; the host only logs and checkpoints between chunks.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from mjflock.env import FlockEnv, Params
+from training.core import buffer as rb
+from training.core import losses
+from training.core.evaluate import rollout_metrics
+from training.core.networks import Actor, Critic, init_agents
+
+
+@dataclasses.dataclass(frozen=True)
+class LearnerConfig:
+    """Hyperparameters shared by every method (paper Table I and Section V.A)."""
+
+    hidden: tuple[int, ...] = (64, 64, 64)
+    """Hidden layer sizes of actors and critics (tanh)."""
+    lr: float = 1e-3
+    """Adam learning rate of actors and critics."""
+    gamma: float = 0.95
+    tau: float = 0.0004
+    """Soft target update rate, applied once per update step."""
+    batch_size: int = 32
+    """Minibatch M, sampled independently for each agent."""
+    buffer_size: int = 300_000
+    """Replay capacity (transitions) per run."""
+    num_envs: int = 1
+    """Environments stepped per iteration in each run (the paper: 1)."""
+    updates_per_iteration: int = 1
+    """Updates per agent after each iteration (the paper: one per transition)."""
+    learning_starts: int = 1_000
+    """Transitions in the replay buffer before online updates begin."""
+    noise_start: float = 0.3
+    """Std of the Gaussian exploration noise at the first episode (the paper does not give its process)."""
+    noise_end: float = 0.05
+    """Std after the last training episode, decayed linearly in episodes."""
+    alpha_critic: float = 2e-5
+    """Weight of ||theta_Q||_2 in the pretraining critic loss."""
+    alpha_actor: float = 2.5
+    """alpha in beta = alpha / M * sum |Q(o, pi(o))| (or TD3+BC's alpha / mean |Q|)."""
+    beta_form: str = "paper"
+    """'paper': beta = alpha * mean|Q| scales the BC term; 'td3bc': lambda = alpha / mean|Q| scales the RL term."""
+    demo_batch: int = 8
+    """Demonstration samples added to every online update when ``Switches.online_demo`` is on (MARLwD)."""
+
+    def validate(self) -> LearnerConfig:
+        checks = [
+            (all(h > 0 for h in self.hidden) and self.hidden, "hidden must list positive layer sizes"),
+            (self.lr > 0, "lr must be positive"),
+            (0 <= self.gamma < 1, "gamma must lie in [0, 1)"),
+            (0 < self.tau <= 1, "tau must lie in (0, 1]"),
+            (self.batch_size >= 1, "batch_size must be at least 1"),
+            (self.buffer_size >= self.batch_size, "buffer_size must be at least batch_size"),
+            (self.num_envs >= 1, "num_envs must be at least 1"),
+            (self.updates_per_iteration >= 0, "updates_per_iteration must be >= 0"),
+            (self.learning_starts >= 0, "learning_starts must be >= 0"),
+            (self.noise_start >= 0 and self.noise_end >= 0, "noise_start and noise_end must be >= 0"),
+            (self.alpha_critic >= 0 and self.alpha_actor >= 0, "alpha_critic and alpha_actor must be >= 0"),
+            (self.beta_form in ("paper", "td3bc"), "beta_form must be 'paper' or 'td3bc'"),
+            (self.demo_batch >= 1, "demo_batch must be at least 1"),
+        ]
+        for ok, msg in checks:
+            if not ok:
+                raise ValueError(f"invalid learner config: {msg}.")
+        return self
+
+
+@struct.dataclass
+class Switches:
+    """Which loss terms a method uses, as traced numbers (0 or 1) so that methods batch like seeds."""
+
+    pretrain: float = 0.0
+    """1: the pretraining phase updates this run; 0: its networks wait untouched."""
+    pretrain_critic: float = 1.0
+    """Weight of the TD loss while pretraining (0: the critic is not pretrained)."""
+    pretrain_l2: float = 1.0
+    """Weight of alpha_critic * ||theta_Q||_2 while pretraining (PwD's overfitting guard)."""
+    pretrain_rl: float = 1.0
+    """Weight of -Q(o, pi(o)) in the actor's pretraining loss."""
+    pretrain_bc: float = 1.0
+    """Weight of beta * BC in the actor's pretraining loss."""
+    online_demo: float = 0.0
+    """1: every online update also learns from demonstrations with a Q-filtered BC term (MARLwD)."""
+
+
+@struct.dataclass
+class Weights:
+    critic: Any
+    l2: Any
+    rl: Any
+    bc: Any
+    qfilter: Any
+    demo: Any
+
+
+@struct.dataclass
+class Nets:
+    """Everything an update changes: networks, targets, optimiser states."""
+
+    actor: Any
+    critic: Any
+    target_actor: Any
+    target_critic: Any
+    actor_opt: Any
+    critic_opt: Any
+    updates: jax.Array
+
+
+@struct.dataclass
+class TrainState:
+    nets: Nets
+    buffer: rb.BufferState
+    env_state: Any
+    key: jax.Array
+    switches: Switches
+    pretrain_steps: jax.Array
+    iterations: jax.Array
+    episodes: jax.Array
+    env_steps: jax.Array
+
+
+class Learner:
+    """Pure functions of one run. Build once per (env, config); ``jax.vmap`` them over runs."""
+
+    def __init__(self, env: FlockEnv, config: LearnerConfig, params: Params | None = None):
+        self.env = env
+        self.cfg = config.validate()
+        self.params = env.default_params if params is None else params
+        self.n = env.num_agents
+        self.actor = Actor(tuple(config.hidden), env.action_size)
+        self.critic = Critic(tuple(config.hidden))
+        self.opt = optax.adam(config.lr)
+        self.beta_form = 1 if config.beta_form == "td3bc" else 0
+        o, n = env.obs_size, env.num_agents
+        self.example = rb.Transition(
+            obs=jnp.zeros((n, o)), action=jnp.zeros((n, 2)), reward=jnp.zeros((n,)),
+            next_obs=jnp.zeros((n, o)), terminated=jnp.zeros((), bool),
+        )
+
+    # ---------------------------------------------------------------- networks
+    def act(self, actor_params, obs):
+        """Deterministic joint action (..., n, 2) from joint observations (..., n, obs)."""
+        obs_first = jnp.moveaxis(obs, -2, 0)
+        a = jax.vmap(self.actor.apply)(actor_params, obs_first)
+        return jnp.moveaxis(a, 0, -2)
+
+    def policy_fn(self, actor_params):
+        return lambda obs: self.act(actor_params, obs)
+
+    # ---------------------------------------------------------------- state
+    def init(self, key: jax.Array, switches: Switches) -> TrainState:
+        """A fresh run: random networks, empty buffer, ``num_envs`` first states."""
+        k_actor, k_critic, k_env, key = jax.random.split(key, 4)
+        n, o = self.n, self.env.obs_size
+        actor = init_agents(self.actor, k_actor, n, jnp.zeros((o,)))
+        critic = init_agents(self.critic, k_critic, n, jnp.zeros((n, o)), jnp.zeros((n, 2)))
+        vinit = jax.vmap(self.opt.init)
+        nets = Nets(actor=actor, critic=critic, target_actor=actor, target_critic=critic,
+                    actor_opt=vinit(actor), critic_opt=vinit(critic), updates=jnp.int32(0))
+        return TrainState(
+            nets=nets,
+            buffer=rb.init(self.example, self.cfg.buffer_size),
+            env_state=self.env.reset_batch(k_env, self.cfg.num_envs, self.params),
+            key=key, switches=switches,
+            pretrain_steps=jnp.int32(0), iterations=jnp.int32(0),
+            episodes=jnp.int32(0), env_steps=jnp.int32(0),
+        )
+
+    # ---------------------------------------------------------------- update
+    def _agent_losses(self, i, actor_i, critic_i, batch, bc_batch, target_actor, target_critic_i, w):
+        """Actor and critic losses of agent i on its own minibatch (batch leaves: (M, n, ...)).
+
+        ``bc_batch`` is None when the BC term clones ``batch`` itself (pretraining); otherwise it is a
+        separate demonstration minibatch that also enters the TD loss (MARLwD).
+        """
+        c = self.cfg
+
+        def target(b):
+            q_next = self.critic.apply(target_critic_i, b.next_obs, self.act(target_actor, b.next_obs))
+            return losses.td_target(b.reward[:, i], b.terminated, q_next, c.gamma)
+
+        y = target(batch)
+        bc_y = None if bc_batch is None else target(bc_batch)
+
+        def critic_loss(p):
+            td = losses.critic_td_loss(self.critic.apply(p, batch.obs, batch.action), y)
+            total = w.critic * td + w.l2 * c.alpha_critic * losses.l2_norm(p)
+            if bc_batch is not None:
+                total = total + w.demo * losses.critic_td_loss(self.critic.apply(p, bc_batch.obs, bc_batch.action), bc_y)
+            return total, td
+
+        def actor_loss(p):
+            a_i = self.actor.apply(p, batch.obs[:, i])
+            q_pi = self.critic.apply(critic_i, batch.obs, batch.action.at[:, i].set(a_i))
+            w_rl, w_bc = losses.bc_scale(q_pi, c.alpha_actor, self.beta_form)
+            if bc_batch is None:
+                bc_a, keep = a_i, jnp.ones_like(q_pi)
+                bc_target = batch.action[:, i]
+            else:
+                bc_a = self.actor.apply(p, bc_batch.obs[:, i])
+                q_demo = self.critic.apply(critic_i, bc_batch.obs, bc_batch.action)
+                q_bc_pi = self.critic.apply(critic_i, bc_batch.obs, bc_batch.action.at[:, i].set(bc_a))
+                keep = jnp.where(w.qfilter > 0, losses.q_filter(q_demo, q_bc_pi), 1.0)
+                bc_target = bc_batch.action[:, i]
+            bc = losses.bc_loss(bc_a, bc_target, keep)
+            pg = losses.policy_loss(q_pi)
+            return w.rl * w_rl * pg + w.bc * w_bc * bc, (pg, bc, jnp.mean(keep))
+
+        (lc, td), gc = jax.value_and_grad(critic_loss, has_aux=True)(critic_i)
+        (la, (pg, bc, kept)), ga = jax.value_and_grad(actor_loss, has_aux=True)(actor_i)
+        metrics = {"loss/critic": lc, "loss/td": td, "loss/actor": la, "loss/pg": pg, "loss/bc": bc,
+                   "loss/qfilter_kept": kept}
+        return ga, gc, metrics
+
+    def update(self, nets: Nets, source: rb.BufferState, bc_source: rb.BufferState | None, w: Weights, key):
+        """One update of every agent's actor and critic, each on its own minibatch, then soft targets.
+
+        ``bc_source`` None: the BC term clones the minibatch itself (pretraining). Otherwise a
+        demonstration minibatch is drawn from it (MARLwD's online phase).
+        """
+        k_b, k_d = jax.random.split(key)
+        batch = rb.sample(source, k_b, (self.n, self.cfg.batch_size))
+        bc_batch = None if bc_source is None else rb.sample(bc_source, k_d, (self.n, self.cfg.demo_batch))
+        ga, gc, metrics = jax.vmap(self._agent_losses, in_axes=(0, 0, 0, 0, 0, None, 0, None))(
+            jnp.arange(self.n), nets.actor, nets.critic, batch, bc_batch, nets.target_actor, nets.target_critic, w)
+        ua, actor_opt = jax.vmap(self.opt.update)(ga, nets.actor_opt, nets.actor)
+        uc, critic_opt = jax.vmap(self.opt.update)(gc, nets.critic_opt, nets.critic)
+        actor = optax.apply_updates(nets.actor, ua)
+        critic = optax.apply_updates(nets.critic, uc)
+        tau = self.cfg.tau
+        soft = lambda t, s: jax.tree.map(lambda a, b: (1 - tau) * a + tau * b, t, s)  # noqa: E731
+        new = Nets(actor=actor, critic=critic, actor_opt=actor_opt, critic_opt=critic_opt,
+                   target_actor=soft(nets.target_actor, actor), target_critic=soft(nets.target_critic, critic),
+                   updates=nets.updates + 1)
+        return new, jax.tree.map(jnp.mean, metrics)
+
+    @staticmethod
+    def _select(flag, new, old):
+        return jax.tree.map(lambda a, b: jnp.where(flag, a, b), new, old)
+
+    # ---------------------------------------------------------------- phases
+    def pretrain_chunk(self, ts: TrainState, demos: rb.BufferState, steps: int):
+        """``steps`` pretraining updates on the demonstrations (Algorithm 1, first loop)."""
+        s = ts.switches
+        w = Weights(critic=s.pretrain_critic, l2=s.pretrain_l2, rl=s.pretrain_rl, bc=s.pretrain_bc,
+                    qfilter=0.0, demo=0.0)
+
+        def body(ts, _):
+            key, k = jax.random.split(ts.key)
+            nets, metrics = self.update(ts.nets, demos, None, w, k)
+            on = s.pretrain > 0
+            return ts.replace(key=key, nets=self._select(on, nets, ts.nets),
+                              pretrain_steps=ts.pretrain_steps + on.astype(jnp.int32)), metrics
+
+        ts, metrics = jax.lax.scan(body, ts, None, length=steps)
+        return ts, jax.tree.map(jnp.mean, metrics)
+
+    def noise_std(self, episodes, total_episodes):
+        frac = jnp.clip(episodes / jnp.maximum(total_episodes, 1), 0.0, 1.0)
+        return self.cfg.noise_start + frac * (self.cfg.noise_end - self.cfg.noise_start)
+
+    def online_chunk(self, ts: TrainState, demos: rb.BufferState | None, iterations: int, total_episodes):
+        """``iterations`` online iterations (Algorithm 1, second loop); a run stops at ``total_episodes``.
+
+        ``demos`` is None when no run of the program learns from demonstrations online (static: it
+        saves the demonstration minibatch's compute).
+
+        Each iteration steps ``num_envs`` environments with exploration noise, stores the transitions
+        and makes ``updates_per_iteration`` updates per agent.
+        """
+        s = ts.switches
+        w = Weights(critic=1.0, l2=0.0, rl=1.0, bc=s.online_demo, qfilter=1.0, demo=s.online_demo)
+        env, cfg = self.env, self.cfg
+
+        def iteration(ts, _):
+            key, k_noise, k_env, k_upd = jax.random.split(ts.key, 4)
+            active = ts.episodes < total_episodes
+            obs = ts.env_state.obs
+            std = self.noise_std(ts.episodes, total_episodes)
+            action = self.act(ts.nets.actor, obs) + std * jax.random.normal(k_noise, obs.shape[:-1] + (2,))
+            action = jnp.clip(action, -1.0, 1.0)
+            env_state, out = env.step_autoreset_batch(k_env, ts.env_state, action, self.params)
+            tr = rb.Transition(obs, action, out.reward, out.info["final_obs"], out.terminated)
+            done = out.terminated | out.truncated
+            buffer = rb.add(ts.buffer, tr)
+            # Only the networks are frozen once a run has its episodes: masking the buffer would copy it.
+            learn = active & (buffer.size >= jnp.maximum(cfg.learning_starts, cfg.batch_size))
+
+            def one_update(nets, k):
+                upd, met = self.update(nets, buffer, demos, w, k)
+                return self._select(learn, upd, nets), met
+
+            nets, met = jax.lax.scan(one_update, ts.nets, jax.random.split(k_upd, cfg.updates_per_iteration))
+            new = ts.replace(
+                nets=nets, key=key, env_state=env_state, buffer=buffer, iterations=ts.iterations + active,
+                episodes=ts.episodes + jnp.where(active, done.sum(), 0),
+                env_steps=ts.env_steps + jnp.where(active, cfg.num_envs, 0),
+            )
+            stats = {
+                "episodes_done": jnp.where(active, done.sum(), 0),
+                "success": jnp.where(active, (done & out.info["success"]).sum(), 0),
+                "return": jnp.where(active, jnp.where(done, out.info["episode/return"], 0.0).sum(), 0.0),
+                "length": jnp.where(active, jnp.where(done, out.info["episode/length"], 0).sum(), 0),
+            }
+            return new, (stats, jax.tree.map(jnp.mean, met))
+
+        ts, (stats, met) = jax.lax.scan(iteration, ts, None, length=iterations)
+        return ts, jax.tree.map(jnp.sum, stats) | jax.tree.map(jnp.mean, met)
+
+    def evaluate(self, ts: TrainState, key: jax.Array, num_episodes: int):
+        """Noise-free episodes of the current actors: success rate, return, flock distance, length, force."""
+        return rollout_metrics(self.env, self.policy_fn(ts.nets.actor), key, num_episodes, self.params)

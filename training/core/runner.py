@@ -1,0 +1,382 @@
+"""The host side of a training program: run folder, chunks, evaluations, checkpoints, results.
+
+Every method is a :class:`~training.core.learner.Switches` value; ``run`` trains a list of named
+variants × seeds in ONE program (vmapped over runs), so a whole comparison costs about as much
+GPU time as a single run (SPEC 3: the latency of an iteration, not the number of runs, sets it).
+
+Run folder (never overwritten; ``--resume`` continues it)::
+
+    config.json      the resolved configuration
+    metrics.jsonl    one JSON object per line: "kind" train|eval, "algo", "seed", "episodes", ...
+    eval.json        every evaluation, per run, and the table's numbers (mean, 95% bootstrap CI)
+    results.md       the results table that is printed at the end
+    checkpoints/     state.npz, the latest checkpoint (replaced atomically)
+    episodes.rrd     a few noise-free final episodes for the rerun viewer (CPU runs)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import tqdm
+
+import mjflock
+from training.core import buffer as rb
+from training.core import checkpoint
+from training.core.evaluate import METRICS
+from training.core.learner import Learner, LearnerConfig
+
+
+@dataclasses.dataclass(frozen=True)
+class Protocol:
+    """How long to train and when to evaluate (the paper: Section V.A and Tables II-III)."""
+
+    pretrain_steps: int = 300_000
+    """S_pretrain: updates per agent on the demonstrations before any interaction."""
+    episodes: int = 200_000
+    """E: online training episodes per run."""
+    eval_points: tuple[int, ...] = (100_000, 200_000)
+    """Training episodes after which to evaluate (the last should equal ``episodes``)."""
+    eval_episodes: int = 2_500
+    """Noise-free episodes per evaluation."""
+    eval_seed: int = 12_345
+    """Seed of the evaluation layouts: every run is scored on the same episodes."""
+    demo_setting: str = "standard"
+    """APF setting of the demonstrations: standard (0.80) or worse (0.72)."""
+    demo_episodes: int = 3_000
+    """Demonstration episodes (the paper: 3,000; 'fewer': 1,500)."""
+    demo_seed: int = 0
+    chunk_pretrain: int = 5_000
+    """Pretraining updates per compiled call (the host logs and checkpoints between calls)."""
+    chunk_online: int = 2_000
+    """Online iterations per compiled call."""
+    checkpoint_seconds: float = 120.0
+    """Write a checkpoint when this long has passed since the last one (and at every phase end)."""
+    record_episodes: int = 3
+    """Final noise-free episodes written to episodes.rrd (0: none)."""
+
+    def validate(self) -> Protocol:
+        checks = [
+            (self.pretrain_steps >= 0, "pretrain_steps must be >= 0"),
+            (self.episodes >= 1, "episodes must be at least 1"),
+            (all(0 < p <= self.episodes for p in self.eval_points), "every eval point must lie in (0, episodes]"),
+            (self.eval_episodes >= 1, "eval_episodes must be at least 1"),
+            (self.demo_episodes >= 1, "demo_episodes must be at least 1"),
+            (self.chunk_pretrain >= 1 and self.chunk_online >= 1, "chunk sizes must be at least 1"),
+            (self.checkpoint_seconds > 0, "checkpoint_seconds must be positive"),
+            (self.record_episodes >= 0, "record_episodes must be >= 0"),
+        ]
+        for ok, msg in checks:
+            if not ok:
+                raise ValueError(f"invalid protocol: {msg}.")
+        return self
+
+
+@dataclasses.dataclass(frozen=True)
+class RunConfig:
+    """One training program: variants × seeds on one arena."""
+
+    preset: Literal["cpu", "paper", "smoke"] = "cpu"
+    """Which built-in protocol the other defaults come from (see ``training/core/presets``)."""
+    arena: str = "flocking"
+    """Arena name (``mjflock.registered()``) or path to an MJCF file."""
+    variants: tuple[str, ...] = ("pwd",)
+    """Methods to train side by side in one program (names from ``training.variants.VARIANTS``)."""
+    num_seeds: int = 1
+    """Seeds per variant."""
+    seed: int = 0
+    """First seed; runs use seed, seed + 1, ..."""
+    run_dir: str | None = None
+    """Run folder; default runs/<variants>-<preset>-<time>. An existing one is refused unless --resume."""
+    resume: bool = False
+    """Continue the run folder from its last checkpoint (its config.json wins over other flags)."""
+    stop_after_seconds: float | None = None
+    """Checkpoint and exit once this much wall time has passed (for GPU commands with a time limit)."""
+    protocol: Protocol = Protocol()
+    learner: LearnerConfig = LearnerConfig()
+
+    def validate(self) -> RunConfig:
+        from training.variants import VARIANTS
+
+        unknown = [v for v in self.variants if v not in VARIANTS]
+        if unknown or not self.variants:
+            raise ValueError(f"unknown variant(s) {unknown or '(none given)'}: choose from {', '.join(VARIANTS)}.")
+        if len(set(self.variants)) != len(self.variants):
+            raise ValueError("each variant may be listed once.")
+        if self.num_seeds < 1:
+            raise ValueError("num_seeds must be at least 1.")
+        if self.stop_after_seconds is not None and self.stop_after_seconds <= 0:
+            raise ValueError("stop_after_seconds must be positive.")
+        self.protocol.validate()
+        self.learner.validate()
+        return self
+
+
+def _to_jsonable(x):
+    if dataclasses.is_dataclass(x):
+        return {f.name: _to_jsonable(getattr(x, f.name)) for f in dataclasses.fields(x)}
+    if isinstance(x, tuple | list):
+        return [_to_jsonable(v) for v in x]
+    return x
+
+
+def config_from_json(d: dict) -> RunConfig:
+    """Rebuild a :class:`RunConfig` from config.json."""
+    p = Protocol(**{k: tuple(v) if isinstance(v, list) else v for k, v in d["protocol"].items()})
+    lc = LearnerConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d["learner"].items()})
+    rest = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k not in ("protocol", "learner", "algo")}
+    return RunConfig(**rest, protocol=p, learner=lc)
+
+
+def bootstrap_ci(values, num: int = 10_000, seed: int = 0) -> tuple[float, float]:
+    """95% percentile bootstrap interval of the mean over seeds (one value: the value itself)."""
+    v = np.asarray(values, np.float64)
+    if v.size == 1:
+        return float(v[0]), float(v[0])
+    rng = np.random.default_rng(seed)
+    means = v[rng.integers(0, v.size, (num, v.size))].mean(axis=1)
+    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
+
+
+class Program:
+    """Train ``config.variants`` × ``config.num_seeds`` runs in one vmapped program."""
+
+    def __init__(self, config: RunConfig):
+        from training.variants import VARIANTS
+
+        self.cfg = config.validate()
+        self.env = mjflock.make(config.arena)
+        self.learner = Learner(self.env, config.learner)
+        self.runs = [(v, config.seed + s) for v in config.variants for s in range(config.num_seeds)]
+        sw = [VARIANTS[v] for v, _ in self.runs]
+        self.switches = jax.tree.map(lambda *x: jnp.asarray(x, jnp.float32), *sw)
+        self.any_pretrain = any(s.pretrain > 0 for s in sw) and config.protocol.pretrain_steps > 0
+        self.any_online_demo = any(s.online_demo > 0 for s in sw)
+        self.needs_demos = self.any_pretrain or self.any_online_demo
+        L = self.learner
+        self._init = jax.jit(jax.vmap(L.init))
+        self._pretrain = jax.jit(jax.vmap(L.pretrain_chunk, in_axes=(0, None, None)), static_argnums=2)
+        self._online = jax.jit(jax.vmap(L.online_chunk, in_axes=(0, None, None, None)), static_argnums=2)
+        self._evaluate = jax.jit(jax.vmap(L.evaluate, in_axes=(0, None, None)), static_argnums=2)
+
+    # ------------------------------------------------------------------ folder
+    def _open_folder(self) -> Path:
+        cfg = self.cfg
+        if cfg.run_dir is None:
+            stamp = time.strftime("%Y%m%d-%H%M%S")
+            run_dir = Path("runs") / f"{'+'.join(cfg.variants)}-{cfg.preset}-{stamp}"
+        else:
+            run_dir = Path(cfg.run_dir)
+        if cfg.resume:
+            if not (run_dir / "config.json").exists():
+                raise FileNotFoundError(f"--resume: {run_dir} holds no config.json; start it without --resume.")
+            return run_dir
+        if run_dir.exists() and any(run_dir.iterdir()):
+            raise FileExistsError(
+                f"run folder {run_dir} already exists; pass --resume to continue it or choose another --run-dir."
+            )
+        run_dir.mkdir(parents=True, exist_ok=True)
+        record = _to_jsonable(cfg) | {"algo": "+".join(cfg.variants), "arena_sha256": self.env.arena.sha256,
+                                      "mjflock": mjflock.__version__, "jax": jax.__version__,
+                                      "device": jax.devices()[0].device_kind}
+        (run_dir / "config.json").write_text(json.dumps(record, indent=2))
+        return run_dir
+
+    def _demos(self):
+        if not self.needs_demos:
+            return None
+        from training.demos import ensure_demos
+
+        p = self.cfg.protocol
+        d = ensure_demos(self.env, setting=p.demo_setting, episodes=p.demo_episodes, seed=p.demo_seed)
+        return rb.from_arrays(rb.Transition(
+            obs=jnp.asarray(d.obs), action=jnp.asarray(d.action), reward=jnp.asarray(d.reward),
+            next_obs=jnp.asarray(d.next_obs), terminated=jnp.asarray(d.terminated),
+        ))
+
+    # ------------------------------------------------------------------ logging
+    def _rows(self, kind: str, ts, values: dict, extra: dict | None = None) -> list[dict]:
+        rows = []
+        host = jax.device_get({"episodes": ts.episodes, "env_steps": ts.env_steps, "updates": ts.nets.updates,
+                               "pretrain_steps": ts.pretrain_steps})
+        vals = jax.device_get(values)
+        for r, (variant, seed) in enumerate(self.runs):
+            row = {"kind": kind, "algo": variant, "seed": seed} | {k: int(v[r]) for k, v in host.items()}
+            row |= {k: float(np.asarray(v)[r]) for k, v in vals.items()}
+            rows.append(row | (extra or {}))
+        return rows
+
+    def _write_rows(self, rows):
+        with open(self.run_dir / "metrics.jsonl", "a") as f:
+            for row in rows:
+                f.write(json.dumps(row) + "\n")
+
+    # ------------------------------------------------------------------ main loop
+    def run(self) -> dict:
+        from training.variants import VARIANTS
+
+        cfg, p = self.cfg, self.cfg.protocol
+        self.run_dir = self._open_folder()
+        t_start = time.time()
+        demos = self._demos()
+        ckpt_path = self.run_dir / "checkpoints" / "state.npz"
+        keys = jax.vmap(jax.random.PRNGKey)(jnp.array([s for _, s in self.runs]))
+        ts = self._init(keys, self.switches)
+        host = {"phase": "pretrain", "done_points": [], "metrics_lines": 0, "evals": []}
+        if cfg.resume:
+            ts, host = checkpoint.load(ckpt_path, ts)
+            lines = (self.run_dir / "metrics.jsonl").read_text().splitlines(True)[: host["metrics_lines"]]
+            (self.run_dir / "metrics.jsonl").write_text("".join(lines))
+            print(f"resumed {self.run_dir} at phase {host['phase']}", file=sys.stderr)
+        else:
+            (self.run_dir / "metrics.jsonl").write_text("")
+        last_ckpt = time.time()
+
+        def save():
+            nonlocal last_ckpt
+            host["metrics_lines"] = len((self.run_dir / "metrics.jsonl").read_text().splitlines())
+            checkpoint.save(ckpt_path, ts, host)
+            last_ckpt = time.time()
+
+        def out_of_time():
+            return cfg.stop_after_seconds is not None and time.time() - t_start > cfg.stop_after_seconds
+
+        def evaluate(point_name, mask=None):
+            k = jax.random.fold_in(jax.random.PRNGKey(p.eval_seed), len(host["evals"]))
+            res = self._evaluate(ts, k, p.eval_episodes)
+            rows = self._rows("eval", ts, {f"eval/{m}": res[m] for m in METRICS}, {"point": point_name})
+            rows = [r for i, r in enumerate(rows) if mask is None or mask[i]]
+            self._write_rows(rows)
+            host["evals"].extend(rows)
+
+        if host["phase"] == "pretrain":
+            if self.any_pretrain:
+                bar = tqdm.tqdm(total=p.pretrain_steps, desc="pretrain", unit="upd", file=sys.stderr)
+                done = int(jax.device_get(ts.pretrain_steps).max())
+                bar.update(done)
+                while done < p.pretrain_steps:
+                    n = min(p.chunk_pretrain, p.pretrain_steps - done)
+                    ts, met = self._pretrain(ts, demos, n)
+                    done += n
+                    bar.update(n)
+                    self._write_rows(self._rows("train", ts, met, {"phase": "pretrain"}))
+                    if time.time() - last_ckpt > p.checkpoint_seconds:
+                        save()
+                    if out_of_time():
+                        save()
+                        bar.close()
+                        return {"stopped": True, "run_dir": str(self.run_dir)}
+                bar.close()
+                evaluate("pretrain", [VARIANTS[v].pretrain > 0 for v, _ in self.runs])
+            host["phase"] = "online"
+            save()
+
+        if host["phase"] == "online":
+            online_demos = demos if self.any_online_demo else None
+            bar = tqdm.tqdm(total=p.episodes * len(self.runs), desc="online", unit="ep", file=sys.stderr)
+            episodes = np.asarray(jax.device_get(ts.episodes))
+            bar.update(int(np.minimum(episodes, p.episodes).sum()))
+            while episodes.min() < p.episodes:
+                ts, met = self._online(ts, online_demos, p.chunk_online, p.episodes)
+                new = np.asarray(jax.device_get(ts.episodes))
+                bar.update(int(np.minimum(new, p.episodes).sum() - np.minimum(episodes, p.episodes).sum()))
+                done = np.maximum(np.asarray(met["episodes_done"]), 1)
+                charts = {"charts/success_rate": met["success"] / done, "charts/episode_return": met["return"] / done,
+                          "charts/episode_length": met["length"] / done}
+                losses = {k: v for k, v in met.items() if k.startswith("loss/")}
+                self._write_rows(self._rows("train", ts, charts | losses, {"phase": "online"}))
+                episodes = new
+                for point in p.eval_points:
+                    if point == p.episodes:
+                        continue
+                    crossed = [bool(e >= point) and f"{point}:{i}" not in host["done_points"]
+                               for i, e in enumerate(episodes)]
+                    if any(crossed):
+                        evaluate(f"episodes_{point}", crossed)
+                        host["done_points"] += [f"{point}:{i}" for i, c in enumerate(crossed) if c]
+                if time.time() - last_ckpt > p.checkpoint_seconds:
+                    save()
+                if out_of_time() and episodes.min() < p.episodes:
+                    save()
+                    bar.close()
+                    return {"stopped": True, "run_dir": str(self.run_dir)}
+            bar.close()
+            evaluate("final")
+            host["phase"] = "done"
+            save()
+
+        results = self.summarize(host["evals"])
+        self._record(ts)
+        print(results["table"])
+        print(f"run folder: {self.run_dir} ({time.time() - t_start:.0f} s this call)")
+        return results
+
+    def _record(self, ts):
+        n = self.cfg.protocol.record_episodes
+        if n == 0:
+            return
+        try:
+            from viz.record import record_policy
+        except ImportError as e:  # rerun-sdk is not installed on the GPU machines
+            print(f"episodes.rrd not written ({e}); make it later with python -m viz.replay --source run "
+                  f"--path {self.run_dir}", file=sys.stderr)
+            return
+        actor0 = jax.tree.map(lambda x: x[0], ts.nets.actor)
+        record_policy(self.env, self.learner.policy_fn(actor0), jax.random.PRNGKey(self.cfg.protocol.eval_seed), n,
+                      self.run_dir / "episodes.rrd", self.learner.params)
+
+    def summarize(self, evals: list[dict]) -> dict:
+        """Mean and 95% bootstrap CI over seeds per (variant, evaluation point); writes eval.json, results.md."""
+        table = {}
+        for row in evals:
+            table.setdefault((row["algo"], row["point"]), []).append(row)
+        out = []
+        for (algo, point), rows in table.items():
+            entry = {"algo": algo, "point": point, "seeds": [r["seed"] for r in rows],
+                     "episodes": [r["episodes"] for r in rows]}
+            for m in METRICS:
+                vals = [r[f"eval/{m}"] for r in rows]
+                lo, hi = bootstrap_ci(vals)
+                entry[m] = {"mean": float(np.mean(vals)), "ci95": [lo, hi], "per_seed": vals}
+            out.append(entry)
+        lines = [f"| algorithm | point | seeds | {' | '.join(METRICS)} |", "|" + " --- |" * (3 + len(METRICS))]
+        for e in out:
+            cells = [f"{e[m]['mean']:.3f} [{e[m]['ci95'][0]:.3f}, {e[m]['ci95'][1]:.3f}]" for m in METRICS]
+            lines.append(f"| {e['algo']} | {e['point']} | {len(e['seeds'])} | {' | '.join(cells)} |")
+        text = "\n".join(lines)
+        (self.run_dir / "eval.json").write_text(json.dumps({"evaluations": evals, "table": out}, indent=2))
+        (self.run_dir / "results.md").write_text(text + "\n")
+        return {"table": text, "entries": out, "run_dir": str(self.run_dir)}
+
+
+def estimate_buffer_bytes(learner: Learner) -> int:
+    """Replay buffer bytes per run."""
+    return rb.transition_bytes(learner.example) * learner.cfg.buffer_size
+
+
+PRESETS: dict[str, tuple[Protocol, LearnerConfig]] = {
+    "paper": (Protocol(), LearnerConfig()),
+    # The CPU default: the paper's networks, losses and hyperparameters, a scaled-down schedule.
+    # 20,000 pretraining updates instead of 300,000; 16 envs per run with 4 updates per agent per
+    # iteration (one update per 4 transitions instead of one per transition); 4,000 episodes instead
+    # of 200,000; 1,000 evaluation episodes instead of 2,500; a 100,000-transition buffer.
+    "cpu": (
+        Protocol(pretrain_steps=20_000, episodes=4_000, eval_points=(2_000, 4_000), eval_episodes=1_000,
+                 chunk_pretrain=5_000, chunk_online=500),
+        LearnerConfig(num_envs=16, updates_per_iteration=4, buffer_size=100_000, tau=0.005),
+    ),
+    # Seconds, for tests and CI: proves the pipeline, learns nothing.
+    "smoke": (
+        Protocol(pretrain_steps=40, episodes=24, eval_points=(12, 24), eval_episodes=16, demo_episodes=20,
+                 chunk_pretrain=20, chunk_online=20, record_episodes=0),
+        LearnerConfig(num_envs=4, buffer_size=2_000, learning_starts=64, hidden=(16, 16)),
+    ),
+}
