@@ -19,6 +19,7 @@ class Transition:
     reward: jax.Array
     next_obs: jax.Array
     terminated: jax.Array
+    truncated: jax.Array  # kept for analysis; the TD target reads only ``terminated``
 
 
 @struct.dataclass

@@ -148,7 +148,7 @@ class Learner:
         o, n = env.obs_size, env.num_agents
         self.example = rb.Transition(
             obs=jnp.zeros((n, o)), action=jnp.zeros((n, 2)), reward=jnp.zeros((n,)),
-            next_obs=jnp.zeros((n, o)), terminated=jnp.zeros((), bool),
+            next_obs=jnp.zeros((n, o)), terminated=jnp.zeros((), bool), truncated=jnp.zeros((), bool),
         )
 
     # ---------------------------------------------------------------- networks
@@ -253,11 +253,18 @@ class Learner:
         return jax.tree.map(lambda a, b: jnp.where(flag, a, b), new, old)
 
     # ---------------------------------------------------------------- phases
+    @staticmethod
+    def weights(s: Switches, phase: str) -> Weights:
+        """Loss weights of a phase: the L2 term and the plain BC term exist only in pretraining."""
+        if phase == "pretrain":
+            return Weights(critic=s.pretrain_critic, l2=s.pretrain_l2, rl=s.pretrain_rl, bc=s.pretrain_bc,
+                           qfilter=0.0, demo=0.0)
+        return Weights(critic=1.0, l2=0.0, rl=1.0, bc=s.online_demo, qfilter=1.0, demo=s.online_demo)
+
     def pretrain_chunk(self, ts: TrainState, demos: rb.BufferState, steps: int):
         """``steps`` pretraining updates on the demonstrations (Algorithm 1, first loop)."""
         s = ts.switches
-        w = Weights(critic=s.pretrain_critic, l2=s.pretrain_l2, rl=s.pretrain_rl, bc=s.pretrain_bc,
-                    qfilter=0.0, demo=0.0)
+        w = self.weights(s, "pretrain")
 
         def body(ts, _):
             key, k = jax.random.split(ts.key)
@@ -282,8 +289,7 @@ class Learner:
         Each iteration steps ``num_envs`` environments with exploration noise, stores the transitions
         and makes ``updates_per_iteration`` updates per agent.
         """
-        s = ts.switches
-        w = Weights(critic=1.0, l2=0.0, rl=1.0, bc=s.online_demo, qfilter=1.0, demo=s.online_demo)
+        w = self.weights(ts.switches, "online")
         env, cfg = self.env, self.cfg
 
         def iteration(ts, _):
@@ -294,7 +300,7 @@ class Learner:
             action = self.act(ts.nets.actor, obs) + std * jax.random.normal(k_noise, obs.shape[:-1] + (2,))
             action = jnp.clip(action, -1.0, 1.0)
             env_state, out = env.step_autoreset_batch(k_env, ts.env_state, action, self.params)
-            tr = rb.Transition(obs, action, out.reward, out.info["final_obs"], out.terminated)
+            tr = rb.Transition(obs, action, out.reward, out.info["final_obs"], out.terminated, out.truncated)
             done = out.terminated | out.truncated
             buffer = rb.add(ts.buffer, tr)
             # Only the networks are frozen once a run has its episodes: masking the buffer would copy it.

@@ -54,6 +54,8 @@ class Protocol:
     demo_episodes: int = 3_000
     """Demonstration episodes (the paper: 3,000; 'fewer': 1,500)."""
     demo_seed: int = 0
+    demo_path: str | None = None
+    """Demonstration file; default data/demos/<arena>-<setting>-<episodes>-s<seed>.npz, made if missing."""
     chunk_pretrain: int = 5_000
     """Pretraining updates per compiled call (the host logs and checkpoints between calls)."""
     chunk_online: int = 2_000
@@ -167,6 +169,14 @@ class Program:
         self._online = jax.jit(jax.vmap(L.online_chunk, in_axes=(0, None, None, None)), static_argnums=2)
         self._evaluate = jax.jit(jax.vmap(L.evaluate, in_axes=(0, None, None)), static_argnums=2)
 
+    def with_changes(self, **changes) -> Program:
+        """The same compiled program with other run-folder settings (run_dir, resume, stop_after_seconds)."""
+        import copy
+
+        other = copy.copy(self)
+        other.cfg = dataclasses.replace(self.cfg, **changes).validate()
+        return other
+
     # ------------------------------------------------------------------ folder
     def _open_folder(self) -> Path:
         cfg = self.cfg
@@ -196,10 +206,12 @@ class Program:
         from training.demos import ensure_demos
 
         p = self.cfg.protocol
-        d = ensure_demos(self.env, setting=p.demo_setting, episodes=p.demo_episodes, seed=p.demo_seed)
+        d = ensure_demos(self.env, setting=p.demo_setting, episodes=p.demo_episodes, seed=p.demo_seed,
+                         path=p.demo_path)
         return rb.from_arrays(rb.Transition(
             obs=jnp.asarray(d.obs), action=jnp.asarray(d.action), reward=jnp.asarray(d.reward),
             next_obs=jnp.asarray(d.next_obs), terminated=jnp.asarray(d.terminated),
+            truncated=jnp.asarray(d.truncated),
         ))
 
     # ------------------------------------------------------------------ logging

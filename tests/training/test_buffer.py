@@ -1,0 +1,38 @@
+"""The replay buffer: wrap-around, size, and sampling only valid rows."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from training.core import buffer as rb
+
+
+def _batch(values):
+    v = jnp.asarray(values, jnp.float32)
+    b = v.shape[0]
+    return rb.Transition(obs=v[:, None, None], action=jnp.zeros((b, 1, 2)), reward=v[:, None],
+                         next_obs=v[:, None, None], terminated=jnp.zeros(b, bool), truncated=jnp.zeros(b, bool))
+
+
+def test_wrap_around_overwrites_oldest():
+    state = rb.init(jax.tree.map(lambda x: x[0], _batch([0.0])), capacity=5)
+    state = rb.add(state, _batch([1, 2, 3]))
+    assert int(state.size) == 3 and int(state.insert) == 3
+    state = rb.add(state, _batch([4, 5, 6, 7]))
+    # rows: 6 7 3 4 5 (6 and 7 wrapped onto the oldest rows 0 and 1)
+    np.testing.assert_array_equal(state.data.reward[:, 0], [6, 7, 3, 4, 5])
+    assert int(state.size) == 5 and int(state.insert) == 2
+
+
+def test_sampling_reads_only_filled_rows():
+    state = rb.init(jax.tree.map(lambda x: x[0], _batch([0.0])), capacity=100)
+    state = rb.add(state, _batch([10, 20, 30]))
+    s = rb.sample(state, jax.random.PRNGKey(0), (3, 400))
+    assert s.reward.shape == (3, 400, 1)
+    assert set(np.unique(np.asarray(s.reward))) == {10.0, 20.0, 30.0}
+
+
+def test_capacity_must_be_positive():
+    with pytest.raises(ValueError, match="capacity"):
+        rb.init(jax.tree.map(lambda x: x[0], _batch([0.0])), capacity=0)

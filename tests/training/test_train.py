@@ -1,0 +1,123 @@
+"""Every method through the whole pipeline (smoke preset), checkpoint/resume equality, CLI errors."""
+
+import dataclasses
+import json
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from training.core import checkpoint
+from training.core.runner import PRESETS, Program, RunConfig
+from training.variants import VARIANTS
+
+
+@pytest.fixture(scope="module")
+def program(tmp_path_factory):
+    protocol, learner = PRESETS["smoke"]
+    demo = tmp_path_factory.mktemp("demos") / "demos.npz"
+    cfg = RunConfig(preset="smoke", variants=tuple(VARIANTS), protocol=dataclasses.replace(protocol, demo_path=str(demo)),
+                    learner=learner, run_dir=str(tmp_path_factory.mktemp("unused")))
+    return Program(cfg)
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(program, tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("full") / "run"
+    return program.with_changes(run_dir=str(run_dir)).run(), run_dir
+
+
+def test_every_method_runs_and_evaluates(program, uninterrupted):
+    results, run_dir = uninterrupted
+    points = {(e["algo"], e["point"]) for e in results["entries"]}
+    for v in VARIANTS:
+        assert (v, "final") in points and (v, "episodes_12") in points
+        assert ((v, "pretrain") in points) == (VARIANTS[v].pretrain > 0)
+    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    assert {r["kind"] for r in rows} == {"train", "eval"}
+    assert all(r["episodes"] >= 24 for r in rows if r.get("point") == "final")
+    cfg = json.loads((run_dir / "config.json").read_text())
+    assert cfg["variants"] == list(VARIANTS) and cfg["preset"] == "smoke"
+    assert (run_dir / "results.md").read_text().count("| final |") == len(VARIANTS)
+
+
+def test_pretraining_changes_only_the_networks_it_should(program, uninterrupted):
+    # Methods without pretraining keep their initial networks until the online phase.
+    _, run_dir = uninterrupted
+    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    pre = {r["algo"]: r["pretrain_steps"] for r in rows if r.get("point") == "final"}
+    for v, s in VARIANTS.items():
+        assert pre[v] == (40 if s.pretrain > 0 else 0)
+
+
+def test_resume_at_every_chunk_equals_uninterrupted_run(program, uninterrupted, tmp_path):
+    full, _ = uninterrupted
+    run_dir = tmp_path / "resumed"
+    out = program.with_changes(run_dir=str(run_dir), stop_after_seconds=1e-9).run()
+    calls = 1
+    while out.get("stopped"):
+        out = program.with_changes(run_dir=str(run_dir), resume=True, stop_after_seconds=1e-9).run()
+        calls += 1
+    assert calls >= 4  # stopped inside pretraining and inside the online phase
+    strip = lambda es: [{k: v for k, v in e.items()} for e in es]  # noqa: E731
+    assert strip(out["entries"]) == strip(full["entries"])
+
+
+def test_run_folder_is_never_overwritten(program, uninterrupted):
+    _, run_dir = uninterrupted
+    with pytest.raises(FileExistsError, match="--resume"):
+        program.with_changes(run_dir=str(run_dir)).run()
+
+
+def test_corrupt_checkpoint_is_refused(tmp_path):
+    tree = {"a": jnp.zeros(3), "b": jnp.ones((2, 2), jnp.int32)}
+    path = tmp_path / "state.npz"
+    checkpoint.save(path, tree, {"phase": "online"})
+    back, meta = checkpoint.load(path, tree)
+    assert meta == {"phase": "online"}
+    jax.tree.map(np.testing.assert_array_equal, back, tree)
+    with pytest.raises(checkpoint.CheckpointError, match="different state layout"):
+        checkpoint.load(path, {"a": jnp.zeros(3)})
+    with pytest.raises(checkpoint.CheckpointError, match="shape"):
+        checkpoint.load(path, {"a": jnp.zeros(4), "b": jnp.ones((2, 2), jnp.int32)})
+    path.write_bytes(path.read_bytes()[:100])
+    with pytest.raises(checkpoint.CheckpointError, match="corrupt or truncated"):
+        checkpoint.load(path, tree)
+
+
+def test_truncated_episodes_bootstrap_from_their_last_observation(program):
+    # Start every env at step 99 so that the first online iteration truncates all that do not terminate.
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(len(program.runs)))
+    ts = program._init(keys, program.switches)
+    ts = ts.replace(env_state=ts.env_state.replace(t=jnp.full_like(ts.env_state.t, 99)))
+    ts, _ = program._online(ts, program._demos(), program.cfg.protocol.chunk_online, program.cfg.protocol.episodes)
+    data = jax.device_get(ts.buffer.data)
+    first = slice(0, program.cfg.learner.num_envs)  # the rows of the first iteration
+    trunc, term = data.truncated[:, first], data.terminated[:, first]
+    assert trunc.sum() > 0 and not np.any(trunc & term)
+    assert np.all(trunc | term)
+    # A truncated row's next_obs is the episode's true last observation (moving), not the next reset (at rest).
+    velocity = data.next_obs[:, first][..., -2:]
+    assert np.all(np.abs(velocity[trunc]).sum(axis=(-1, -2)) > 0)
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--learner.gamma", "1.5"], "gamma"),
+    (["--variants", "nope"], "unknown variant"),
+    (["--protocol.episodes", "0"], "episodes"),
+    (["--preset", "huge"], "unknown --preset"),
+])
+def test_cli_refuses_nonsense(args, message):
+    p = subprocess.run([sys.executable, "-m", "training.pwd", *args], capture_output=True, text=True, timeout=120)
+    assert p.returncode != 0
+    assert message in p.stderr and "Traceback" not in p.stderr
+
+
+def test_cli_help_documents_options():
+    p = subprocess.run([sys.executable, "-m", "training.pwd", "--help"], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0
+    for flag in ("--preset", "--variants", "--num-seeds", "--resume", "--protocol.pretrain-steps", "--learner.alpha-actor"):
+        assert flag in p.stdout
