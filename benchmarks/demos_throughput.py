@@ -41,8 +41,8 @@ class Args:
     """Episodes per generated dataset (the paper's dataset size)."""
     eval_episodes: int = 5000
     """Fresh episodes per setting for the quality table."""
-    eval_seed: int = 12345
-    """Seed of the quality table's episodes."""
+    eval_seed: int = 2027
+    """Seed of the quality table's episodes (the settings were tuned on seeds 123 and 12345, not this one)."""
     chunk_size: int = 500
     """Episodes run in parallel at a time."""
     out: str | None = None

@@ -20,18 +20,24 @@ to it, ``response`` of full force per unit of velocity gap, in the env's convent
 ``(a0 + 1) / 2``, world angle ``pi * a1``). The controller is deterministic: the same observations
 give the same actions, bit for bit.
 
-Two settings are tuned on the default arena (``flocking``) to the paper's demonstration quality,
-each measured on 5,000 fresh episodes:
+Two settings are tuned on the default arena (``flocking``) by one gain, ``tangent_gain`` (the
+sidestep), on 10,000 episodes (seeds 123 and 12345), then measured on 5,000 fresh episodes (seed
+2027) with ``python -m benchmarks.demos_throughput`` (2-core CPU, shared/busy, jax 0.10.2,
+2026-12-14; ``benchmarks/demos_throughput.md``). Means at each episode's end:
 
-========  =======  ====================  ==========  =====  ======
-setting   success  time steps (length)   flock dist  force  reward
-========  =======  ====================  ==========  =====  ======
-standard  MEASURE
-worse     MEASURE
-========  =======  ====================  ==========  =====  ======
+========  ============  =======  ==========  ==========  ==============  =====  ======
+setting   tangent_gain  success  collision   time steps  flock distance  force  reward
+========  ============  =======  ==========  ==========  ==============  =====  ======
+standard  0.9           0.800    0.185       38.3        1.10            13.2   -2.72
+worse     0.38          0.718    0.279       36.5        1.06            13.6   -2.26
+========  ============  =======  ==========  ==========  ==============  =====  ======
 
-(the paper's demonstrations: 0.803 and 0.724.) Measured with
-``python -m benchmarks.demos_throughput`` (see ``benchmarks/demos_throughput.md``).
+The paper's demonstrations: success 0.803 and 0.724. Time steps is the mean episode length, flock
+distance ``info["episode/flock_distance"]``, force ``info["episode/force"]`` and reward
+``info["episode/return"]`` (means over agents, then over episodes). Failures are mostly collisions
+with obstacles (standard, 2,000 episodes of seed 123: 16% obstacle, 2% agent-agent, none off the
+map); in the failures we traced, an agent chattered in a local minimum among obstacles (the field has
+no memory) before it hit one. Rollouts (:func:`rollout_episodes`) work for any controller.
 """
 
 from __future__ import annotations
@@ -59,7 +65,7 @@ class APFConfig:
     """Strength of Khatib's repulsion ``gain * (1/d - 1/obstacle_range)`` from each ray reading ``d``."""
     obstacle_range: float = 3.0
     """Rays reading less than this repel; at most the arena's ray range (longer readings are clipped)."""
-    tangent_gain: float = 0.8
+    tangent_gain: float = 0.9
     """Sidestep along the obstacle, as a fraction of the repulsion, turned towards the target's side."""
     separation_gain: float = 2.0
     """Strength of the push away from each other agent closer than ``separation_distance``, per unit."""
@@ -92,7 +98,7 @@ class APFConfig:
 PRESETS: dict[str, APFConfig] = {
     "standard": APFConfig(),
     # A weaker sidestep: agents slide round obstacles less readily and collide more often.
-    "worse": APFConfig(tangent_gain=0.35),
+    "worse": APFConfig(tangent_gain=0.38),
 }
 """Named settings tuned on the default arena: ``standard`` (paper: success 0.803) and ``worse`` (0.724)."""
 

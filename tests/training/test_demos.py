@@ -57,7 +57,7 @@ def test_contents_are_consistent(env, data):
     assert m["arena"]["sha256"] == env.arena.sha256 and m["controller"]["setting"] == "standard"
     assert m["num_transitions"] == t and m["success_rate"] == pytest.approx(data.success_rate)
     assert m["params"]["max_steps"] == env.default_params.max_steps
-    assert m["controller"]["gains"]["tangent_gain"] == pytest.approx(0.8)
+    assert m["controller"]["gains"]["tangent_gain"] == pytest.approx(0.9)
 
 
 def test_round_trip_is_exact(env, data, saved):
