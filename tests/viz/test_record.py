@@ -1,7 +1,5 @@
 """rerun logging: trajectories rebuilt from rollouts and from observations, and .rrd files read back."""
 
-import collections
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -11,38 +9,11 @@ from rerun.chunk import RrdReader
 from mjflock import rewards
 from viz import record
 
-EPISODES = 3
-
-
-def to_target(obs):
-    """Full force straight at the target, turned a little so that episodes differ in length."""
-    d = obs[..., 0:2]
-    angle = jnp.arctan2(d[..., 1], d[..., 0]) / jnp.pi + 0.05
-    return jnp.stack([jnp.ones_like(angle), angle], axis=-1)
-
-
-def read_back(path):
-    """Rows per entity path and the largest `step` of the recording, and the number of blueprint stores."""
-    reader = RrdReader(path)
-    rows, steps = collections.Counter(), []
-    for chunk in reader.stream():
-        rows[chunk.entity_path] += chunk.num_rows
-        batch = chunk.to_record_batch()
-        if "step" in batch.schema.names:
-            steps += batch.column("step").to_pylist()
-    return rows, max(steps), len(reader.blueprints())
-
-
-@pytest.fixture(scope="module")
-def rollout(env):
-    states, steps = record.simulate(env, to_target, jax.random.PRNGKey(3), EPISODES)
-    return states, steps, record.Trajectory.from_rollout(env, states, steps)
-
 
 def test_trajectory_matches_the_env_episode_metrics(rollout):
-    _, steps, traj = rollout
+    steps, traj = rollout.steps, rollout.traj
     last = traj.length - 1
-    at_end = lambda key: np.asarray(steps.info[key])[last, np.arange(EPISODES)]  # noqa: E731
+    at_end = lambda key: np.asarray(steps.info[key])[last, np.arange(rollout.episodes)]  # noqa: E731
     np.testing.assert_array_equal(traj.length, at_end("episode/length"))
     np.testing.assert_allclose(traj.episode_return, at_end("episode/return"), rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(traj.flock_distance, at_end("episode/flock_distance"), rtol=1e-5)
@@ -51,10 +22,10 @@ def test_trajectory_matches_the_env_episode_metrics(rollout):
 
 
 def test_observations_alone_recover_positions_headings_and_reward_terms(env, rollout):
-    states, steps, traj = rollout
+    states, steps, traj = rollout.states, rollout.steps, rollout.traj
     obs = np.swapaxes(np.asarray(states.obs), 0, 1)  # (E, T+1, n, obs)
-    action = np.asarray(to_target(jnp.asarray(obs[:, :-1])))
-    terminated = np.asarray(steps.terminated)[traj.length - 1, np.arange(EPISODES)]
+    action = np.asarray(rollout.policy(jnp.asarray(obs[:, :-1])))
+    terminated = np.asarray(steps.terminated)[traj.length - 1, np.arange(rollout.episodes)]
     seen = record.Trajectory.from_observations(env, obs, action, traj.reward, traj.length, terminated)
     assert seen.frame == "target" and seen.obstacles is None
     for e, n in enumerate(traj.length):
@@ -65,7 +36,7 @@ def test_observations_alone_recover_positions_headings_and_reward_terms(env, rol
         for name in rewards.TERMS:
             np.testing.assert_allclose(seen.terms[name][e, :n], traj.terms[name][e, :n], atol=1e-4, err_msg=name)
     # Observations cannot show a wall or obstacle hit in the step of arrival: the one allowed difference.
-    final = seen.pos[np.arange(EPISODES), traj.length]
+    final = seen.pos[np.arange(rollout.episodes), traj.length]
     arrived = np.all(np.linalg.norm(final, axis=-1) < env.default_params.d_arrive, axis=-1)
     unseen = traj.collision & arrived
     np.testing.assert_array_equal(seen.success & ~unseen, traj.success)
@@ -75,9 +46,9 @@ def test_observations_alone_recover_positions_headings_and_reward_terms(env, rol
 
 
 def test_flat_transitions_give_the_same_episodes(env, rollout):
-    states, steps, traj = rollout
+    states, steps, traj = rollout.states, rollout.steps, rollout.traj
     obs = np.swapaxes(np.asarray(states.obs), 0, 1)
-    action = np.asarray(to_target(jnp.asarray(obs[:, :-1])))
+    action = np.asarray(rollout.policy(jnp.asarray(obs[:, :-1])))
     done = np.asarray(steps.terminated).T
     flat = {k: [] for k in ("obs", "action", "reward", "next_obs", "terminated")}
     for e, n in enumerate(traj.length):
@@ -90,8 +61,8 @@ def test_flat_transitions_give_the_same_episodes(env, rollout):
     start = np.concatenate([[0], np.cumsum(traj.length)[:-1]])
     picked = record.Trajectory.from_transitions(env, **flat, episode_start=start, episode_length=traj.length,
                                                 episodes=[2, 0])
-    whole = record.Trajectory.from_observations(env, obs, action, traj.reward, traj.length, done[np.arange(EPISODES),
-                                                traj.length - 1])
+    last = done[np.arange(rollout.episodes), traj.length - 1]
+    whole = record.Trajectory.from_observations(env, obs, action, traj.reward, traj.length, last)
     np.testing.assert_array_equal(picked.length, traj.length[[2, 0]])
     for j, e in enumerate([2, 0]):
         n = traj.length[e]
@@ -101,10 +72,11 @@ def test_flat_transitions_give_the_same_episodes(env, rollout):
         record.Trajectory.from_transitions(env, **flat, episode_start=start, episode_length=traj.length, episodes=[3])
 
 
-def test_rrd_holds_every_entity_and_step(env, rollout, tmp_path):
-    _, _, traj = rollout
+def test_rrd_holds_every_entity_and_step(env, rollout, tmp_path, read_rrd):
+    traj = rollout.traj
     path = record.record_rollout(env, traj, tmp_path / "sub" / "episodes.rrd")
-    rows, last_step, blueprints = read_back(path)
+    got = read_rrd(path)
+    rows, last_step, blueprints = got.rows, got.last_step, got.blueprints
     states, steps_ = int((traj.length + 1).sum()), int(traj.length.sum())
     assert last_step == states - 1
     assert blueprints == 1
@@ -117,12 +89,12 @@ def test_rrd_holds_every_entity_and_step(env, rollout, tmp_path):
             assert rows[f"/rangefinder/agent{i}/ray{k}"] == steps_ + 1
     for entity in ("world/obstacles/round", "world/obstacles/square", "world/target", "world/target/arrival",
                    "episodes", "episode/success", "episode/return"):
-        assert rows[f"/{entity}"] == EPISODES, entity
+        assert rows[f"/{entity}"] == rollout.episodes, entity
     assert rows["/world/walls/square"] == 1 and rows["/world/map"] == 1
 
 
 def test_rays_end_at_the_distance_they_read(env, rollout, tmp_path):
-    _, _, traj = rollout
+    traj = rollout.traj
     path = record.record_rollout(env, traj, tmp_path / "rays.rrd")
     chunk = next(c for c in RrdReader(path).stream() if c.entity_path == "/world/rays")
     batch = chunk.to_record_batch()
@@ -132,18 +104,19 @@ def test_rays_end_at_the_distance_they_read(env, rollout, tmp_path):
     np.testing.assert_allclose(labels, traj.readings[0, 0].reshape(-1), atol=6e-3)
 
 
-def test_record_policy_writes_a_file_and_observations_frame_has_no_walls(env, rollout, tmp_path):
-    path = record.record_policy(env, to_target, jax.random.PRNGKey(3), EPISODES, tmp_path / "episodes.rrd")
-    rows, _, _ = read_back(path)
-    _, _, traj = rollout
+def test_record_policy_writes_a_file_and_observations_frame_has_no_walls(env, rollout, tmp_path, read_rrd):
+    path = record.record_policy(env, rollout.policy, jax.random.PRNGKey(rollout.key), rollout.episodes,
+                                tmp_path / "episodes.rrd")
+    rows = read_rrd(path).rows
+    traj = rollout.traj
     assert rows["/world/agents"] == int((traj.length + 1).sum())  # same key, same episodes
     seen = record.Trajectory(**{**traj.__dict__, "obstacles": None, "frame": "target"})
-    rows, _, _ = read_back(record.record_rollout(env, seen, tmp_path / "seen.rrd"))
+    rows = read_rrd(record.record_rollout(env, seen, tmp_path / "seen.rrd")).rows
     assert rows["/world/agents"] > 0 and "/world/walls/square" not in rows and "/world/obstacles/round" not in rows
 
 
 def test_bad_input_is_refused_with_a_clear_message(env, rollout, tmp_path):
-    _, _, traj = rollout
+    traj = rollout.traj
     with pytest.raises(ValueError, match="length must lie"):
         record.Trajectory(**{**traj.__dict__, "length": traj.length * 0})
     with pytest.raises(ValueError, match="reward has shape"):
@@ -151,4 +124,4 @@ def test_bad_input_is_refused_with_a_clear_message(env, rollout, tmp_path):
     with pytest.raises(TypeError, match="Trajectory.from_rollout"):
         record.record_rollout(env, {"pos": traj.pos}, tmp_path / "x.rrd")
     with pytest.raises(ValueError, match="num_episodes"):
-        record.simulate(env, to_target, jax.random.PRNGKey(0), 0)
+        record.simulate(env, rollout.policy, jax.random.PRNGKey(0), 0)

@@ -1,0 +1,80 @@
+"""The replay CLI: a demonstration file shown in its arena, the APF source, and refused arguments."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import tyro
+from rerun.chunk import RrdReader
+
+from training import demos as demo_files
+from viz import replay
+
+
+def save_rollout_as_demos(env, rollout, path):
+    """The shared rollout written in training.demos's file format: its episodes came from
+    ``reset_batch(PRNGKey(key), E)``, which is the format's convention for episode e with seed ``key``."""
+    traj = rollout.traj
+    obs = np.swapaxes(np.asarray(rollout.states.obs), 0, 1)
+    action = np.clip(np.asarray(rollout.policy(obs[:, :-1])), -1, 1)
+    term = np.asarray(rollout.steps.terminated).T
+    trunc = np.asarray(rollout.steps.truncated).T
+    take = lambda a: np.concatenate([a[e, :n] for e, n in enumerate(traj.length)])  # noqa: E731
+    length = traj.length.astype(np.int32)
+    params = {f.name: np.asarray(getattr(env.default_params, f.name)).item()
+              for f in dataclasses.fields(env.default_params)}
+    metadata = {"format_version": demo_files.FORMAT_VERSION,
+                "arena": {"name": env.arena.name, "path": env.arena.path, "sha256": env.arena.sha256},
+                "params": params, "seed": rollout.key, "num_episodes": rollout.episodes,
+                "num_transitions": int(length.sum())}
+    data = demo_files.Demos(
+        obs=take(obs[:, :-1]), action=take(action), reward=take(traj.reward.astype(np.float32)), next_obs=take(obs[:, 1:]),
+        terminated=take(term), truncated=take(trunc), episode=np.repeat(np.arange(rollout.episodes, dtype=np.int32), length),
+        episode_start=np.concatenate([[0], np.cumsum(length)[:-1]]).astype(np.int64), episode_length=length,
+        episode_success=traj.success, metadata=metadata)
+    return demo_files.save_demos(data, path)
+
+
+def agent_rows(path):
+    chunk = next(c for c in RrdReader(path).stream() if c.entity_path == "/world/agents")
+    return np.array(chunk.to_record_batch().column("Points3D:positions").to_pylist(), dtype=float)
+
+
+def test_demos_replay_places_the_dataset_in_its_arena(env, rollout, tmp_path, read_rrd, capsys):
+    path = save_rollout_as_demos(env, rollout, tmp_path / "demos.npz")
+    args = tyro.cli(replay.Args, args=["--source", "demos", "--path", str(path), "--episodes", "2", "0",
+                                       "--out", str(tmp_path / "d.rrd")])
+    out = replay.main(args)
+    assert f"rerun {out}" in capsys.readouterr().out
+    traj = rollout.traj
+    got = read_rrd(out)
+    assert got.rows["/world/agents"] == int(traj.length[[2, 0]].sum()) + 2
+    assert got.rows["/world/obstacles/round"] == 2 and got.rows["/world/walls/square"] == 1
+    pos = agent_rows(out)  # (states, n, 3), episode 2 first
+    np.testing.assert_allclose(pos[0, :, :2], traj.pos[2, 0], atol=1e-4)
+    np.testing.assert_allclose(pos[traj.length[2] + 1, :, :2], traj.pos[0, 0], atol=1e-4)
+    np.testing.assert_allclose(pos[traj.length[2], :, :2], traj.pos[2, traj.length[2]], atol=1e-4)
+
+    flat = replay.main(dataclasses.replace(args, layouts=False, out=tmp_path / "flat.rrd"))
+    rows = read_rrd(flat).rows
+    assert "/world/obstacles/round" not in rows and "/world/map" not in rows
+    np.testing.assert_allclose(agent_rows(flat)[0, :, :2], traj.pos[2, 0] - traj.target[2], atol=1e-4)
+
+
+def test_bad_arguments_are_refused_before_any_work(tmp_path):
+    with pytest.raises(replay.ReplayError, match="one positive number of episodes"):
+        replay.main(replay.Args(source="apf", episodes=(1, 2)))
+    with pytest.raises(replay.ReplayError, match="needs --path"):
+        replay.main(replay.Args(source="demos"))
+    with pytest.raises(replay.ReplayError, match="needs --path: the run folder"):
+        replay.main(replay.Args(source="run"))
+    with pytest.raises(replay.ReplayError, match="no demonstration file"):
+        replay.main(replay.Args(source="demos", path=tmp_path / "missing.npz"))
+    with pytest.raises(ValueError, match="unknown APF setting"):
+        replay.main(replay.Args(source="apf", setting="best"))
+
+
+@pytest.mark.slow
+def test_apf_replay_writes_the_asked_episodes(tmp_path, read_rrd):
+    out = replay.main(replay.Args(source="apf", episodes=(2,), out=tmp_path / "apf.rrd"))
+    assert read_rrd(out).rows["/episode/success"] == 2
