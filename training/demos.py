@@ -6,7 +6,9 @@ Make one (a progress bar while it runs, a one-line summary at the end)::
 
 which writes ``data/demos/flocking-standard-3000-s0.npz`` (relative to the working directory) and
 refuses to replace an existing file unless ``--overwrite``. Training calls :func:`ensure_demos`
-(load the file if it is there and fits, else make it) or :func:`load_demos`.
+(load the file if it is there and fits, else make it) or :func:`load_demos`. The 3,000 episodes take
+about 37 s of generation, compile included, and 53 s for the whole command, on the 2-core CPU while
+it was shared and busy (2026-12-14; ``benchmarks/demos_throughput.md``); the file is 44 MiB.
 
 File format (version 1): a plain ``.npz`` that ``numpy.load(path, allow_pickle=False)`` opens.
 Transitions are stored episode after episode, each episode's steps in order; T is the number of
