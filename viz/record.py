@@ -415,11 +415,15 @@ def _heights(arena, geoms) -> np.ndarray:
     return out
 
 
+def _yaw_quaternions(yaw) -> np.ndarray:
+    """(G, 4) xyzw quaternions of turns by ``yaw`` about z."""
+    yaw = np.asarray(yaw, float)
+    return np.c_[np.zeros((len(yaw), 2)), np.sin(yaw / 2), np.cos(yaw / 2)]
+
+
 def _boxes(pos, half, yaw, z, color) -> rr.Boxes3D:
-    return rr.Boxes3D(
-        centers=np.c_[pos, z.mean(1)], half_sizes=np.c_[half, (z[:, 1] - z[:, 0]) / 2],
-        rotation_axis_angles=[rr.RotationAxisAngle(axis=(0, 0, 1), radians=float(w)) for w in yaw],
-        colors=[color], fill_mode="solid")
+    return rr.Boxes3D(centers=np.c_[pos, z.mean(1)], half_sizes=np.c_[half, (z[:, 1] - z[:, 0]) / 2],
+                      quaternions=_yaw_quaternions(yaw), colors=[color], fill_mode="solid")
 
 
 def _circle(centre, radius, z, segments=64) -> np.ndarray:
@@ -428,35 +432,49 @@ def _circle(centre, radius, z, segments=64) -> np.ndarray:
 
 
 def _log_episodes(rec: rr.RecordingStream, env: FlockEnv, traj: Trajectory, offsets, params: Params):
+    """What changes once per episode, sent at each episode's first state: target, obstacles, outcome."""
     a = env.arena
-    d_arrive = float(params.d_arrive)
-    if traj.obstacles is not None:
-        z_round = _heights(a, a.round_geom)
-        z_square = _heights(a, a.square_geom)
+    e_count = traj.num_episodes
+    times = [rr.TimeColumn("step", sequence=offsets), rr.TimeColumn("episode", sequence=np.arange(e_count))]
+    ones = np.ones(e_count, np.int64)
+    rec.log("world/target", rr.Cylinders3D.from_fields(colors=[_TARGET], radii=[0.2], lengths=[0.02],
+                                                       labels=["target"]), static=True)
+    rec.send_columns("world/target", indexes=times, columns=rr.Cylinders3D.columns(
+        centers=np.c_[traj.target, np.full(e_count, 0.01)]).partition(ones))
+    rec.log("world/target/arrival", rr.LineStrips3D.from_fields(colors=[_TARGET], radii=[0.04]), static=True)
+    circles = np.stack([_circle(t, float(params.d_arrive), 0.02) for t in traj.target])
+    rec.send_columns("world/target/arrival", indexes=times,
+                     columns=rr.LineStrips3D.columns(strips=circles).partition(ones))
+    ob = traj.obstacles
+    if ob is not None and ob.circle_pos.shape[1]:
+        z = _heights(a, a.round_geom)
+        g = ob.circle_pos.shape[1]
+        rec.log("world/obstacles/round", rr.Cylinders3D.from_fields(colors=[_OBSTACLE], fill_mode="solid"), static=True)
+        rec.send_columns("world/obstacles/round", indexes=times, columns=rr.Cylinders3D.columns(
+            centers=np.c_[ob.circle_pos.reshape(-1, 2), np.tile(z.mean(1), e_count)],
+            radii=ob.circle_radius.reshape(-1), lengths=np.tile(z[:, 1] - z[:, 0], e_count),
+        ).partition(np.full(e_count, g)))
+    if ob is not None and ob.box_pos.shape[1]:
+        z = _heights(a, a.square_geom)
+        g = ob.box_pos.shape[1]
+        rec.log("world/obstacles/square", rr.Boxes3D.from_fields(colors=[_OBSTACLE], fill_mode="solid"), static=True)
+        rec.send_columns("world/obstacles/square", indexes=times, columns=rr.Boxes3D.columns(
+            centers=np.c_[ob.box_pos.reshape(-1, 2), np.tile(z.mean(1), e_count)],
+            half_sizes=np.c_[ob.box_half.reshape(-1, 2), np.tile((z[:, 1] - z[:, 0]) / 2, e_count)],
+            quaternions=_yaw_quaternions(ob.box_yaw.reshape(-1)),
+        ).partition(np.full(e_count, g)))
+
     returns, flock, force = traj.episode_return, traj.flock_distance, traj.episode_force
-    for e in range(traj.num_episodes):
-        rec.set_time("step", sequence=int(offsets[e]))
-        rec.set_time("episode", sequence=e)
-        target = traj.target[e]
-        rec.log("world/target", rr.Cylinders3D(centers=[(*target, 0.01)], radii=[0.2], lengths=[0.02],
-                                               colors=[_TARGET], labels=["target"]))
-        rec.log("world/target/arrival", rr.LineStrips3D([_circle(target, d_arrive, 0.02)], colors=[_TARGET],
-                                                        radii=[0.04]))
-        if traj.obstacles is not None:
-            ob = traj.obstacles
-            if ob.circle_pos.shape[1]:
-                rec.log("world/obstacles/round", rr.Cylinders3D(
-                    centers=np.c_[ob.circle_pos[e], z_round.mean(1)], radii=ob.circle_radius[e],
-                    lengths=z_round[:, 1] - z_round[:, 0], colors=[_OBSTACLE], fill_mode="solid"))
-            if ob.box_pos.shape[1]:
-                rec.log("world/obstacles/square", _boxes(ob.box_pos[e], ob.box_half[e], ob.box_yaw[e], z_square, _OBSTACLE))
+    lines, levels = [], []
+    for e in range(e_count):
         outcome = "success" if traj.success[e] else "collision" if traj.collision[e] else "time limit"
-        rec.log("episodes", rr.TextLog(
-            f"episode {e}: {outcome} after {traj.length[e]} steps, return {returns[e]:.3f}, "
-            f"flock distance {flock[e]:.2f}, force {force[e]:.1f}",
-            level="INFO" if traj.success[e] else "WARN"))
+        lines.append(f"episode {e}: {outcome} after {traj.length[e]} steps, return {returns[e]:.3f}, "
+                     f"flock distance {flock[e]:.2f}, force {force[e]:.1f}")
+        levels.append("INFO" if traj.success[e] else "WARN")
+    rec.send_columns("episodes", indexes=times, columns=rr.TextLog.columns(text=lines, level=levels))
+
     last = offsets + traj.length
-    times = [rr.TimeColumn("step", sequence=last), rr.TimeColumn("episode", sequence=np.arange(traj.num_episodes))]
+    times = [rr.TimeColumn("step", sequence=last), rr.TimeColumn("episode", sequence=np.arange(e_count))]
     summary = {"return": returns, "length": traj.length, "success": traj.success, "collision": traj.collision,
                "flock_distance": flock, "force": force}
     for name, values in summary.items():

@@ -87,8 +87,9 @@ def test_rrd_holds_every_entity_and_step(env, rollout, tmp_path, read_rrd):
             assert rows[f"/{prefix}/agent{i}"] == steps_ + 1, prefix  # + 1: the static series style
         for k in range(env.num_rays):
             assert rows[f"/rangefinder/agent{i}/ray{k}"] == steps_ + 1
-    for entity in ("world/obstacles/round", "world/obstacles/square", "world/target", "world/target/arrival",
-                   "episodes", "episode/success", "episode/return"):
+    for entity in ("world/obstacles/round", "world/obstacles/square", "world/target", "world/target/arrival"):
+        assert rows[f"/{entity}"] == rollout.episodes + 1, entity  # + 1: the static style
+    for entity in ("episodes", "episode/success", "episode/return"):
         assert rows[f"/{entity}"] == rollout.episodes, entity
     assert rows["/world/walls/square"] == 1 and rows["/world/map"] == 1
 
@@ -125,3 +126,30 @@ def test_bad_input_is_refused_with_a_clear_message(env, rollout, tmp_path):
         record.record_rollout(env, {"pos": traj.pos}, tmp_path / "x.rrd")
     with pytest.raises(ValueError, match="num_episodes"):
         record.simulate(env, rollout.policy, jax.random.PRNGKey(0), 0)
+
+
+def column(path, entity, component):
+    """Every row of one component of one entity in a .rrd file."""
+    rows = []
+    for chunk in RrdReader(path).stream():
+        batch = chunk.to_record_batch()
+        if chunk.entity_path == entity and component in batch.schema.names:
+            rows += batch.column(component).to_pylist()
+    return rows
+
+
+def test_obstacles_and_target_have_their_real_shapes(env, rollout, tmp_path):
+    traj = rollout.traj
+    path = record.record_rollout(env, traj, tmp_path / "shapes.rrd")
+    ob = traj.obstacles
+    centers = np.array(column(path, "/world/obstacles/round", "Cylinders3D:centers"), float)
+    radii = np.array(column(path, "/world/obstacles/round", "Cylinders3D:radii"), float)
+    np.testing.assert_allclose(centers[..., :2], ob.circle_pos, atol=1e-5)
+    np.testing.assert_allclose(radii, ob.circle_radius, atol=1e-5)
+    half = np.array(column(path, "/world/obstacles/square", "Boxes3D:half_sizes"), float)
+    np.testing.assert_allclose(half[..., :2], ob.box_half, atol=1e-5)
+    target = np.array(column(path, "/world/target", "Cylinders3D:centers"), float)
+    np.testing.assert_allclose(target[:, 0, :2], traj.target, atol=1e-5)
+    circle = np.array(column(path, "/world/target/arrival", "LineStrips3D:strips")[0][0], float)
+    np.testing.assert_allclose(np.linalg.norm(circle[:, :2] - traj.target[0], axis=-1), env.default_params.d_arrive,
+                               atol=1e-4)

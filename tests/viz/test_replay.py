@@ -49,7 +49,7 @@ def test_demos_replay_places_the_dataset_in_its_arena(env, rollout, tmp_path, re
     traj = rollout.traj
     got = read_rrd(out)
     assert got.rows["/world/agents"] == int(traj.length[[2, 0]].sum()) + 2
-    assert got.rows["/world/obstacles/round"] == 2 and got.rows["/world/walls/square"] == 1
+    assert got.rows["/world/obstacles/round"] == 2 + 1 and got.rows["/world/walls/square"] == 1
     pos = agent_rows(out)  # (states, n, 3), episode 2 first
     np.testing.assert_allclose(pos[0, :, :2], traj.pos[2, 0], atol=1e-4)
     np.testing.assert_allclose(pos[traj.length[2] + 1, :, :2], traj.pos[0, 0], atol=1e-4)
