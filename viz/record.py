@@ -398,7 +398,7 @@ def _log_static(rec: rr.RecordingStream, env: FlockEnv, traj: Trajectory):
     if nr:
         rec.log("world/walls/round", rr.Cylinders3D(
             centers=np.c_[a.static_round_pos, z[:nr].mean(1)], radii=a.static_round_radius,
-            lengths=z[:nr, 1] - z[:nr, 0], colors=[_WALL]), static=True)
+            lengths=z[:nr, 1] - z[:nr, 0], colors=[_WALL], fill_mode="solid"), static=True)
     if len(a.static_square_pos):
         rec.log("world/walls/square", _boxes(a.static_square_pos, a.static_square_half, a.static_square_yaw, z[nr:],
                                               _WALL), static=True)
