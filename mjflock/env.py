@@ -37,6 +37,18 @@ from mjflock.arena import Arena, ArenaError
 from mjflock.layout import Layout, Scene, _draw_obstacles, _draw_start, _draw_target, draw_layout, layout_is_valid
 
 
+def force_vector(action: jax.Array) -> jax.Array:
+    """The force an action means, in units of the largest force: (..., 2) -> (..., 2).
+
+    ``|F| = (a_0 + 1) / 2`` along the world angle ``pi * a_1``; continuous across the angle's seam at
+    +-pi, where two actions far apart in action space push the same way.
+    """
+    action = jnp.clip(action, -1.0, 1.0)
+    magnitude = (action[..., 0] + 1.0) / 2.0
+    angle = jnp.pi * action[..., 1]
+    return magnitude[..., None] * jnp.stack([jnp.cos(angle), jnp.sin(angle)], axis=-1)
+
+
 @struct.dataclass
 class Params:
     """Task parameters, a pytree of numbers: change them per run (or trace them) without recompiling.
@@ -58,6 +70,12 @@ class Params:
     """th_col: nearest rangefinder reading below which r_col penalises."""
     th_cross: float = 1.5
     """th_cross: distance to another agent below which r_cross penalises."""
+    unit: float = 20.0
+    """Pixels per unit (Table I, ``unit = 20``): r_nav and r_flock are distance changes in the paper's pixels.
+
+    With ``unit = 1`` the time penalty outweighs everything navigation can earn (a 16-unit approach
+    pays 0.11, 47 steps cost 1.31), and agents learn to end episodes early rather than to arrive;
+    the paper's reported returns (about -0.76 for PwD-MARL at 47 steps) are only reachable with pixels."""
     w_nav: float = 0.25
     w_flock: float = 0.5
     w_col: float = 80.0
@@ -80,6 +98,7 @@ class Params:
         checks = [
             (self.max_steps >= 1, "max_steps must be at least 1"),
             (self.d_arrive > 0, "d_arrive must be positive"),
+            (self.unit > 0, "unit must be positive"),
             (self.accel_max > 0, "accel_max must be positive"),
             (self.speed_max > 0, "speed_max must be positive"),
             (self.th_flock >= 0 and self.th_col >= 0 and self.th_cross >= 0, "thresholds must be >= 0"),
@@ -285,8 +304,8 @@ class FlockEnv:
         d_target = rewards.target_distance(pos, state.layout.target)
         d_flock = rewards.flock_distance(pos)
         terms = jnp.stack([
-            rewards.nav(state.d_target, d_target),
-            rewards.flock(state.d_flock, d_flock, params.th_flock),
+            params.unit * rewards.nav(state.d_target, d_target),
+            params.unit * rewards.flock(state.d_flock, d_flock, params.th_flock),
             rewards.col(readings, params.th_col),
             rewards.cross(pos, params.th_cross),
             rewards.time(self.num_agents),

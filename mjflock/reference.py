@@ -150,8 +150,8 @@ class CFlockEnv:
         dij = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
         close = (dij < p.th_cross) & ~np.eye(a.num_agents, dtype=bool)
         terms = np.stack([
-            self.d_target - d_target,
-            relu(self.d_flock - p.th_flock) - relu(d_flock - p.th_flock),
+            p.unit * (self.d_target - d_target),
+            p.unit * (relu(self.d_flock - p.th_flock) - relu(d_flock - p.th_flock)),
             np.where(d_obs < p.th_col, (d_obs - p.th_col) ** 3, 0.0),
             np.where(close, (dij - p.th_cross) ** 3, 0.0).sum(-1),
             -np.ones(a.num_agents),

@@ -1,8 +1,9 @@
 """The six reward terms of Qiu et al. (2022), Section III.B, each a small pure function.
 
 Every function works on one environment and returns one value per agent, shape (n,). The env
-weighs them with ``Params.reward_weights / map_size`` (Table I: rho = c / L) and keeps each
-unweighted term in ``info["reward/<term>"]``.
+multiplies r_nav and r_flock by ``Params.unit`` (pixels per unit, Table I), weighs all six with
+``Params.w_* / map_size`` (Table I: rho = c / L) and keeps each unweighted term in
+``info["reward/<term>"]``.
 """
 
 from __future__ import annotations

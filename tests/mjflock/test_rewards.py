@@ -85,10 +85,11 @@ def test_step_reward_is_the_table_weighted_sum_of_its_terms(env, jit_reset, jit_
 
     moved = pos + [[0.25, 0.0], [0.0, 0.0], [0.0, 0.0]]
     np.testing.assert_allclose(env.positions(s2), moved, atol=1e-6)
-    np.testing.assert_allclose(terms[0], [0.25, 0.0, 0.0], atol=1e-5)  # r_nav: 16 -> 15.75 straight at the target
+    unit = env.default_params.unit  # r_nav and r_flock are in pixels: unit = 20 per unit (Table I)
+    np.testing.assert_allclose(terms[0], unit * np.array([0.25, 0.0, 0.0]), atol=1e-4)  # r_nav: 16 -> 15.75, x 20
     fd0 = np.linalg.norm(pos - pos.mean(0), axis=-1)
     fd1 = np.linalg.norm(moved - moved.mean(0), axis=-1)
-    np.testing.assert_allclose(terms[1], np.maximum(fd0 - 1.5, 0) - np.maximum(fd1 - 1.5, 0), atol=1e-5)
+    np.testing.assert_allclose(terms[1], unit * (np.maximum(fd0 - 1.5, 0) - np.maximum(fd1 - 1.5, 0)), atol=1e-4)
     np.testing.assert_allclose(terms[2], [-0.027, 0.0, 0.0], atol=1e-5)
     np.testing.assert_allclose(terms[3], [0.0, -0.027, -0.027], atol=1e-5)
     np.testing.assert_array_equal(terms[4], [-1.0, -1.0, -1.0])

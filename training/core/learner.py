@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from mjflock.env import FlockEnv, Params
+from mjflock.env import FlockEnv, Params, force_vector
 from training.core import buffer as rb
 from training.core import losses
 from training.core.evaluate import rollout_metrics
@@ -146,6 +146,14 @@ class Learner:
         self.opt = optax.adam(config.lr)
         self.beta_form = 1 if config.beta_form == "td3bc" else 0
         o, n = env.obs_size, env.num_agents
+        # Fixed input scaling (ours; the paper is silent): positions by half the map, rangefinders by
+        # their range, velocities by the speed cap, so every network input is O(1) and tanh units do
+        # not saturate on raw distances of up to 36. Buffers keep raw observations.
+        half = env.arena.map_size / 2
+        self.obs_scale = jnp.concatenate([
+            jnp.full((2 * n,), 1.0 / half), jnp.full((env.num_rays,), 1.0 / env.arena.ray_range),
+            jnp.full((2,), 1.0 / float(self.params.speed_max)),
+        ])
         self.example = rb.Transition(
             obs=jnp.zeros((n, o)), action=jnp.zeros((n, 2)), reward=jnp.zeros((n,)),
             next_obs=jnp.zeros((n, o)), terminated=jnp.zeros((), bool), truncated=jnp.zeros((), bool),
@@ -153,10 +161,15 @@ class Learner:
 
     # ---------------------------------------------------------------- networks
     def act(self, actor_params, obs):
-        """Deterministic joint action (..., n, 2) from joint observations (..., n, obs)."""
-        obs_first = jnp.moveaxis(obs, -2, 0)
-        a = jax.vmap(self.actor.apply)(actor_params, obs_first)
+        """Deterministic joint action (..., n, 2) from raw joint observations (..., n, obs)."""
+        return self._act_scaled(actor_params, obs * self.obs_scale)
+
+    def _act_scaled(self, actor_params, obs):
+        a = jax.vmap(self.actor.apply)(actor_params, jnp.moveaxis(obs, -2, 0))
         return jnp.moveaxis(a, 0, -2)
+
+    def _scaled(self, batch: rb.Transition) -> rb.Transition:
+        return batch.replace(obs=batch.obs * self.obs_scale, next_obs=batch.next_obs * self.obs_scale)
 
     def policy_fn(self, actor_params):
         return lambda obs: self.act(actor_params, obs)
@@ -190,7 +203,7 @@ class Learner:
         c = self.cfg
 
         def target(b):
-            q_next = self.critic.apply(target_critic_i, b.next_obs, self.act(target_actor, b.next_obs))
+            q_next = self.critic.apply(target_critic_i, b.next_obs, self._act_scaled(target_actor, b.next_obs))
             return losses.td_target(b.reward[:, i], b.terminated, q_next, c.gamma)
 
         y = target(batch)
@@ -216,7 +229,9 @@ class Learner:
                 q_bc_pi = self.critic.apply(critic_i, bc_batch.obs, bc_batch.action.at[:, i].set(bc_a))
                 keep = jnp.where(w.qfilter > 0, losses.q_filter(q_demo, q_bc_pi), 1.0)
                 bc_target = bc_batch.action[:, i]
-            bc = losses.bc_loss(bc_a, bc_target, keep)
+            # Distance between the forces the actions mean (ours): the angle wraps at +-pi, so two
+            # actions that push the same way can lie 2 apart in action space.
+            bc = losses.bc_loss(force_vector(bc_a), force_vector(bc_target), keep)
             pg = losses.policy_loss(q_pi)
             return w.rl * w_rl * pg + w.bc * w_bc * bc, (pg, bc, jnp.mean(keep))
 
@@ -233,8 +248,8 @@ class Learner:
         demonstration minibatch is drawn from it (MARLwD's online phase).
         """
         k_b, k_d = jax.random.split(key)
-        batch = rb.sample(source, k_b, (self.n, self.cfg.batch_size))
-        bc_batch = None if bc_source is None else rb.sample(bc_source, k_d, (self.n, self.cfg.demo_batch))
+        batch = self._scaled(rb.sample(source, k_b, (self.n, self.cfg.batch_size)))
+        bc_batch = None if bc_source is None else self._scaled(rb.sample(bc_source, k_d, (self.n, self.cfg.demo_batch)))
         ga, gc, metrics = jax.vmap(self._agent_losses, in_axes=(0, 0, 0, 0, 0, None, 0, None))(
             jnp.arange(self.n), nets.actor, nets.critic, batch, bc_batch, nets.target_actor, nets.target_critic, w)
         ua, actor_opt = jax.vmap(self.opt.update)(ga, nets.actor_opt, nets.actor)
@@ -312,9 +327,10 @@ class Learner:
 
             nets, met = jax.lax.scan(one_update, ts.nets, jax.random.split(k_upd, cfg.updates_per_iteration))
             new = ts.replace(
-                nets=nets, key=key, env_state=env_state, buffer=buffer, iterations=ts.iterations + active,
-                episodes=ts.episodes + jnp.where(active, done.sum(), 0),
-                env_steps=ts.env_steps + jnp.where(active, cfg.num_envs, 0),
+                nets=nets, key=key, env_state=env_state, buffer=buffer,
+                iterations=ts.iterations + active.astype(jnp.int32),
+                episodes=ts.episodes + jnp.where(active, done.sum(), 0).astype(jnp.int32),
+                env_steps=ts.env_steps + jnp.where(active, cfg.num_envs, 0).astype(jnp.int32),
             )
             stats = {
                 "episodes_done": jnp.where(active, done.sum(), 0),

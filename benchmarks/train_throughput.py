@@ -1,0 +1,123 @@
+"""Training throughput: updates/s, env steps/s and the latency of one iteration, for R runs in one program.
+
+An *iteration* of the ``paper`` preset is one env step per run (num_envs = 1) and one minibatch-32
+update per agent. The paper's protocol is ~10-20M sequential iterations, so the iteration latency
+sets the GPU time of any study; runs batched with ``vmap`` share it.
+
+    python benchmarks/train_throughput.py                      # CPU: 1 and 10 runs
+    python benchmarks/train_throughput.py --runs 1 10 60 --out $OUT/train.json   # GPU
+
+Prints a markdown table; ``--out`` also writes JSON and the table next to it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import mujoco
+
+import mjflock
+from training.core import buffer as rb
+from training.core.learner import Learner, LearnerConfig
+from training.core.runner import estimate_buffer_bytes
+from training.variants import VARIANTS
+
+
+def _time(fn, reps):
+    out = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        jax.block_until_ready(fn())
+        out.append(time.perf_counter() - t)
+    return min(out), statistics.median(out)
+
+
+def measure(env, runs: int, variants: list[str], pretrain_steps: int, iterations: int, reps: int, cfg: LearnerConfig):
+    learner = Learner(env, cfg)
+    names = [variants[i % len(variants)] for i in range(runs)]
+    switches = jax.tree.map(lambda *x: jnp.asarray(x, jnp.float32), *[VARIANTS[v] for v in names])
+    any_demo = any(VARIANTS[v].online_demo > 0 for v in names)
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(runs))
+    ts = jax.jit(jax.vmap(learner.init))(keys, switches)
+    # Random "demonstrations" of the right shape: throughput does not depend on their values.
+    k = jax.random.PRNGKey(1)
+    demos = rb.from_arrays(jax.tree.map(
+        lambda x: jax.random.uniform(k, (20_000,) + x.shape).astype(x.dtype), learner.example))
+    pre = jax.jit(jax.vmap(learner.pretrain_chunk, in_axes=(0, None, None)), static_argnums=2)
+    onl = jax.jit(jax.vmap(learner.online_chunk, in_axes=(0, None, None, None)), static_argnums=2)
+    t0 = time.perf_counter()
+    ts, _ = pre(ts, demos, pretrain_steps)
+    ts, _ = onl(ts, demos if any_demo else None, iterations, 10**9)
+    jax.block_until_ready(ts)
+    compile_s = time.perf_counter() - t0
+    # Fill the buffer past learning_starts so that every timed iteration makes its updates, and make
+    # sure neither function compiles again inside the timed calls.
+    ts, _ = onl(ts, demos if any_demo else None, iterations, 10**9)
+    ts, _ = pre(ts, demos, pretrain_steps)
+    jax.block_until_ready(ts)
+    state = {"ts": ts}
+
+    def run_pre():
+        state["ts"], m = pre(state["ts"], demos, pretrain_steps)
+        return m
+
+    def run_onl():
+        state["ts"], m = onl(state["ts"], demos if any_demo else None, iterations, 10**9)
+        return m
+
+    pre_best, pre_med = _time(run_pre, reps)
+    on_best, on_med = _time(run_onl, reps)
+    return {
+        "runs": runs, "variants": sorted(set(names)), "compile_s": compile_s,
+        "pretrain_update_us": 1e6 * pre_best / pretrain_steps, "pretrain_update_us_median": 1e6 * pre_med / pretrain_steps,
+        "updates_per_s": runs * pretrain_steps / pre_best,
+        "iteration_us": 1e6 * on_best / iterations, "iteration_us_median": 1e6 * on_med / iterations,
+        "env_steps_per_s": runs * cfg.num_envs * iterations / on_best,
+        "online_updates_per_s": runs * cfg.updates_per_iteration * iterations / on_best,
+    }
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--runs", type=int, nargs="+", default=[1, 10])
+    ap.add_argument("--variants", nargs="+", default=["pwd"], help="cycled over the runs")
+    ap.add_argument("--pretrain-steps", type=int, default=2_000)
+    ap.add_argument("--iterations", type=int, default=2_000)
+    ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--out", type=str, default=None)
+    args = ap.parse_args()
+    env = mjflock.make("flocking")
+    cfg = LearnerConfig(learning_starts=32)  # the paper preset: 1 env, 1 update per transition
+    rows = [measure(env, r, args.variants, args.pretrain_steps, args.iterations, args.reps, cfg) for r in args.runs]
+    dev = jax.devices()[0]
+    header = (f"device: {dev.platform} {dev.device_kind}; jax {jax.__version__}, mujoco {mujoco.__version__}; "
+              f"{time.strftime('%Y-%m-%d')}; replay buffer {estimate_buffer_bytes(Learner(env, cfg)) / 2**20:.1f} MiB "
+              f"per run (300,000 transitions)\n"
+              f"command: python benchmarks/train_throughput.py --runs {' '.join(map(str, args.runs))} "
+              f"--variants {' '.join(args.variants)} --pretrain-steps {args.pretrain_steps} --iterations {args.iterations}")
+    lines = [header, "", "| runs | variants | pretrain update µs | updates/s (all runs) | online iteration µs | "
+             "env steps/s (all runs) | compile s |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        lines.append(f"| {r['runs']} | {' '.join(r['variants'])} | {r['pretrain_update_us']:.0f} | {r['updates_per_s']:.3g} "
+                     f"| {r['iteration_us']:.0f} | {r['env_steps_per_s']:.3g} | {r['compile_s']:.0f} |")
+    lines += ["", "Projection of the paper preset (300,000 pretraining updates + 200,000 episodes x L steps, one "
+              "iteration per step), from the measured latencies above:", "",
+              "| runs | L = 47 (trained policies, paper) | L = 100 (every episode to the limit) |", "| --- | --- | --- |"]
+    for r in rows:
+        t = [(300_000 * r["pretrain_update_us"] + 200_000 * steps * r["iteration_us"]) / 60e6 for steps in (47, 100)]
+        lines.append(f"| {r['runs']} | {t[0]:.0f} min | {t[1]:.0f} min |")
+    text = "\n".join(lines)
+    print(text)
+    if args.out:
+        Path(args.out).write_text(json.dumps({"header": header, "rows": rows}, indent=2))
+        Path(args.out).with_suffix(".md").write_text(text + "\n")
+
+
+if __name__ == "__main__":
+    main()
