@@ -262,15 +262,16 @@ class Trajectory:
 
 
 def _terms(pos, readings, force, params: Params) -> dict[str, np.ndarray]:
-    """The six unweighted reward terms (E, T, n) of steps between states pos (E, T+1, n, 2)."""
+    """The six unweighted reward terms (E, T, n) of steps between states pos (E, T+1, n, 2), as ``FlockEnv.step``
+    computes them (r_nav and r_flock in ``params.unit`` pixels per unit)."""
     pos, readings, force = jnp.asarray(pos), jnp.asarray(readings), jnp.asarray(force)
     n = pos.shape[2]
     both = lambda f: jax.vmap(jax.vmap(f))  # noqa: E731  over episodes and steps
     d_target = jnp.linalg.norm(pos, axis=-1)  # the target is at the origin of this frame
     d_flock = both(rewards.flock_distance)(pos)
     terms = {
-        "nav": rewards.nav(d_target[:, :-1], d_target[:, 1:]),
-        "flock": rewards.flock(d_flock[:, :-1], d_flock[:, 1:], params.th_flock),
+        "nav": params.unit * rewards.nav(d_target[:, :-1], d_target[:, 1:]),
+        "flock": params.unit * rewards.flock(d_flock[:, :-1], d_flock[:, 1:], params.th_flock),
         "col": both(lambda r: rewards.col(r, params.th_col))(readings[:, 1:]),
         "cross": both(lambda p: rewards.cross(p, params.th_cross))(pos[:, 1:]),
         "time": jnp.broadcast_to(rewards.time(n), force.shape),

@@ -35,6 +35,9 @@ def test_observations_alone_recover_positions_headings_and_reward_terms(env, rol
         np.testing.assert_allclose(seen.readings[e, :n + 1], traj.readings[e, :n + 1], atol=1e-5)
         for name in rewards.TERMS:
             np.testing.assert_allclose(seen.terms[name][e, :n], traj.terms[name][e, :n], atol=1e-4, err_msg=name)
+        weights = np.asarray(env.default_params.weights()) / env.arena.map_size
+        summed = sum(w * seen.terms[name][e, :n] for w, name in zip(weights, rewards.TERMS, strict=True))
+        np.testing.assert_allclose(summed, traj.reward[e, :n], atol=1e-5)
     # Observations cannot show a wall or obstacle hit in the step of arrival: the one allowed difference.
     final = seen.pos[np.arange(rollout.episodes), traj.length]
     arrived = np.all(np.linalg.norm(final, axis=-1) < env.default_params.d_arrive, axis=-1)
