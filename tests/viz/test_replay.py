@@ -1,6 +1,8 @@
 """The replay CLI: a demonstration file shown in its arena, the APF source, and refused arguments."""
 
 import dataclasses
+import sys
+import types
 
 import numpy as np
 import pytest
@@ -78,3 +80,17 @@ def test_bad_arguments_are_refused_before_any_work(tmp_path):
 def test_apf_replay_writes_the_asked_episodes(tmp_path, read_rrd):
     out = replay.main(replay.Args(source="apf", episodes=(2,), out=tmp_path / "apf.rrd"))
     assert read_rrd(out).rows["/episode/success"] == 2
+
+
+def test_run_replay_records_the_policy_load_policy_returns(env, rollout, tmp_path, read_rrd, monkeypatch):
+    # training/policy.py's load_policy(run_dir, seed) -> (env, policy_fn), stood in for by the shared rollout's policy.
+    asked = []
+    fake = types.ModuleType("training.policy")
+    fake.load_policy = lambda run_dir, seed=0: asked.append((run_dir, seed)) or (env, rollout.policy)
+    monkeypatch.setitem(sys.modules, "training.policy", fake)
+    args = tyro.cli(replay.Args, args=["--source", "run", "--path", str(tmp_path), "--seed", "2",
+                                       "--key", str(rollout.key), "--out", str(tmp_path / "run.rrd")])
+    got = read_rrd(replay.main(args))
+    assert asked == [(tmp_path, 2)]
+    assert got.rows["/episode/success"] == rollout.episodes  # the default: 3 episodes
+    assert got.rows["/world/agents"] == int((rollout.traj.length + 1).sum())  # same key, same episodes
