@@ -102,6 +102,10 @@ class RunConfig:
     """Continue the run folder from its last checkpoint (its config.json wins over other flags)."""
     stop_after_seconds: float | None = None
     """Checkpoint and exit once this much wall time has passed (for GPU commands with a time limit)."""
+    shard: bool = False
+    """Spread the runs over every device (a 1-D ``jax.sharding`` mesh named 'runs'); runs must divide evenly."""
+    distributed: bool = False
+    """Call ``jax.distributed.initialize()`` first (one process per host; see docs/scale-out.md)."""
     protocol: Protocol = Protocol()
     learner: LearnerConfig = LearnerConfig()
 
@@ -117,6 +121,8 @@ class RunConfig:
             raise ValueError("num_seeds must be at least 1.")
         if self.stop_after_seconds is not None and self.stop_after_seconds <= 0:
             raise ValueError("stop_after_seconds must be positive.")
+        if self.distributed and not self.shard:
+            raise ValueError("--distributed needs --shard (the runs are spread over the processes' devices).")
         self.protocol.validate()
         self.learner.validate()
         return self
@@ -164,10 +170,27 @@ class Program:
         self.any_online_demo = any(s.online_demo > 0 for s in sw)
         self.needs_demos = self.any_pretrain or self.any_online_demo
         L = self.learner
-        self._init = jax.jit(jax.vmap(L.init))
+        self.sharding = self._run_sharding() if config.shard else None
+        self._init = jax.jit(jax.vmap(L.init), out_shardings=self.sharding)
         self._pretrain = jax.jit(jax.vmap(L.pretrain_chunk, in_axes=(0, None, None)), static_argnums=2)
         self._online = jax.jit(jax.vmap(L.online_chunk, in_axes=(0, None, None, None)), static_argnums=2)
         self._evaluate = jax.jit(jax.vmap(L.evaluate, in_axes=(0, None, None)), static_argnums=2)
+
+    def _run_sharding(self):
+        """Shard every TrainState leaf along its leading (run) axis over all devices."""
+        from jax.sharding import AxisType, Mesh, NamedSharding, PartitionSpec
+
+        if self.cfg.distributed:
+            jax.distributed.initialize()
+        devices = jax.devices()
+        if len(self.runs) % len(devices):
+            raise ValueError(
+                f"--shard: {len(self.runs)} runs do not divide evenly over {len(devices)} devices; choose "
+                "num_seeds so that variants x seeds is a multiple of the device count."
+            )
+        # Auto axes: the compiler partitions the vmapped run axis (each run is independent).
+        mesh = Mesh(np.array(devices), ("runs",), axis_types=(AxisType.Auto,))
+        return NamedSharding(mesh, PartitionSpec("runs"))
 
     def with_changes(self, **changes) -> Program:
         """The same compiled program with other run-folder settings (run_dir, resume, stop_after_seconds)."""
@@ -245,6 +268,8 @@ class Program:
         host = {"phase": "pretrain", "done_points": [], "metrics_lines": 0, "evals": []}
         if cfg.resume:
             ts, host = checkpoint.load(ckpt_path, ts)
+            if self.sharding is not None:
+                ts = jax.device_put(ts, self.sharding)
             lines = (self.run_dir / "metrics.jsonl").read_text().splitlines(True)[: host["metrics_lines"]]
             (self.run_dir / "metrics.jsonl").write_text("".join(lines))
             print(f"resumed {self.run_dir} at phase {host['phase']}", file=sys.stderr)
