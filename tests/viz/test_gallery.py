@@ -1,13 +1,15 @@
 """The gallery of arenas: each passes the arena checks and runs; the README's minimal example loads."""
 
 import re
+import types
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import mjflock
+from mjflock.layout import Layout, Scene
+from mjflock.reference import CFlockEnv
 from training import apf
 
 GALLERY = {"dense": (3, 7, 20, 0), "corridor": (3, 7, 6, 2), "swarm6": (6, 7, 10, 0), "wide_rays": (3, 11, 10, 0)}
@@ -23,30 +25,30 @@ def readme_example() -> str:
 
 
 @pytest.mark.parametrize("name", sorted(GALLERY))
-def test_gallery_arena_loads_and_runs(name):
+def test_gallery_arena_passes_the_checks_and_runs_in_mujoco_c(name):
     env = mjflock.make(name)  # the arena checks, and a check that drawn layouts are mostly valid
     a = env.arena
     agents, rays, obstacles, walls = GALLERY[name]
     assert (a.num_agents, a.num_rays, a.num_obstacles, len(a.static_geom) - 4) == (agents, rays, obstacles, walls)
     assert env.obs_size == 2 + 2 * (agents - 1) + rays + 2
-    policy_fn, policy_params = apf.apf_policy(env, apf.preset("standard"))
-
-    @jax.jit
-    def run(key):
-        state = env.reset_batch(key, 2)
-
-        def body(state, _):
-            state, out = env.step_batch(state, policy_fn(policy_params, state.obs))
-            return state, (out.obs, out.reward, jax.vmap(env.positions)(state))
-
-        return jax.vmap(env.positions)(state), jax.lax.scan(body, state, length=STEPS)[1]
-
-    first, (obs, reward, pos) = run(jax.random.PRNGKey(1))
-    assert obs.shape == (STEPS, 2, agents, env.obs_size) and bool(jnp.isfinite(obs).all() & jnp.isfinite(reward).all())
-    readings = obs[..., 2 * agents:2 * agents + rays]
-    assert float(readings.min()) >= 0 and float(readings.max()) <= a.ray_range
-    moved = np.linalg.norm(np.asarray(pos[-1]) - np.asarray(first), axis=-1)
-    assert moved.min() > 0.5, "the APF should move every agent within a few steps"
+    # A few steps of the MuJoCo C reference from the MJCF's own placement, straight at the target. The
+    # MJX env runs every gallery arena for 500 episodes in the slow test below.
+    ref = CFlockEnv(a, env.default_params)
+    obstacles = Scene(a.round_pos, a.round_radius, a.square_pos, a.square_half, a.square_yaw)
+    start = types.SimpleNamespace(layout=Layout(obstacles, a.agent_home, a.target_pos), qpos=a.model.qpos0,
+                                  qvel=np.zeros(a.model.nv), heading=np.zeros(agents))
+    obs = ref.reset_from(start)
+    first = ref.positions()
+    for _ in range(STEPS):
+        to_target = obs[:, 0:2]
+        action = np.stack([np.ones(agents), np.arctan2(to_target[:, 1], to_target[:, 0]) / np.pi], axis=-1)
+        obs, reward, terminated, _, _ = ref.step(action)
+        assert obs.shape == (agents, env.obs_size) and np.isfinite(obs).all() and np.isfinite(reward).all()
+        assert not terminated
+    readings = obs[:, 2 * agents:2 * agents + rays]
+    assert readings.min() >= 0 and readings.max() <= a.ray_range and readings.min() < a.ray_range
+    speed = env.default_params.speed_max
+    np.testing.assert_allclose(np.linalg.norm(ref.positions() - first, axis=-1), speed * STEPS, rtol=1e-6)
 
 
 def test_readme_minimal_example_loads():
