@@ -224,9 +224,8 @@ def main(argv=None) -> dict:
     make_s = time.perf_counter() - t0
     key = jax.random.PRNGKey(0)
     t0 = time.perf_counter()
-    reset_c = jax.jit(env.reset).lower(key).compile()
-    state1 = reset_c(key)
-    jax.jit(env.step).lower(state1, jnp.zeros((env.num_agents, 2))).compile()
+    jax.jit(env.reset).lower(key).compile()
+    jax.jit(env.step).lower(jax.eval_shape(env.reset, key), jnp.zeros((env.num_agents, 2))).compile()
     compile_s = time.perf_counter() - t0
     log(f"make {make_s:.1f} s, compile reset + step {compile_s:.1f} s")
 
