@@ -2,9 +2,9 @@
 
 Every shape an agent can meet is a vertical prism, so the world at the rays' height is planar:
 round shapes are circles and square shapes are boxes turned about z. A ray is cast against their
-cross-sections in closed form; ``tests/mjflock/test_sensors.py`` checks the readings against
-``mujoco.mj_ray`` (MuJoCo C) on the same scene. Other agents are not seen (SPEC 1: the rangefinders
-measure obstacles and walls).
+cross-sections in closed form; ``tests/mjflock/test_parity.py`` checks the readings against
+``mujoco.mj_ray`` (MuJoCo C) on the same scene, ``tests/mjflock/test_sensors.py`` on hand-built
+shapes. Other agents are not seen (SPEC 1: the rangefinders measure obstacles and walls).
 """
 
 from __future__ import annotations
