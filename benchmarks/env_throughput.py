@@ -104,17 +104,22 @@ def run_timed(compiled, carry, reps: int, seconds: float):
     return times
 
 
+def repeat(body, steps: int):
+    """carry -> carry: ``body`` applied ``steps`` times inside one ``lax.scan``."""
+    return lambda carry: jax.lax.scan(lambda c, _: (body(c), None), carry, None, length=steps)[0]
+
+
 def rollout(env, num_envs: int, steps: int):
     """A scan of ``steps`` auto-resetting batched steps with random actions: carry -> carry."""
 
-    def body(carry, _):
+    def body(carry):
         state, key, total = carry
         key, k_action, k_reset = jax.random.split(key, 3)
         action = jax.random.uniform(k_action, (num_envs, env.num_agents, 2), minval=-1.0, maxval=1.0)
         state, out = env.step_autoreset_batch(k_reset, state, action)
-        return (state, key, total + out.reward.sum()), None
+        return state, key, total + out.reward.sum()
 
-    return lambda carry: jax.lax.scan(body, carry, None, length=steps)[0]
+    return repeat(body, steps)
 
 
 def profile_parts(env, reset_batch, num_envs: int, steps: int):
@@ -122,9 +127,6 @@ def profile_parts(env, reset_batch, num_envs: int, steps: int):
     so XLA cannot hoist the work out of the loop. The MuJoCo-only part uses the env's MJX model and data."""
     n, a = env.num_agents, env.arena
     first = lambda: reset_batch(jax.random.PRNGKey(1), num_envs)  # noqa: E731
-
-    def scan(body):
-        return lambda carry: jax.lax.scan(lambda c, _: (body(c), None), carry, None, length=steps)[0]
 
     def actions(k):
         return jax.random.uniform(k, (num_envs, n, 2), minval=-1.0, maxval=1.0)
@@ -167,11 +169,12 @@ def profile_parts(env, reset_batch, num_envs: int, steps: int):
     fresh = lambda: (first(), jax.random.PRNGKey(2), jnp.float32(0))  # noqa: E731
     return [
         ("step + auto-reset (the table's)", rollout(env, num_envs, steps), fresh),
-        ("step, no auto-reset", scan(step_only), fresh),
-        ("reset alone (layout draw, first rays)", scan(reset_only), lambda: (jax.random.PRNGKey(3), jnp.float32(0))),
-        ("mjx.step alone", scan(mjx_only),
+        ("step, no auto-reset", repeat(step_only, steps), fresh),
+        ("reset alone (layout draw, first rays)", repeat(reset_only, steps),
+         lambda: (jax.random.PRNGKey(3), jnp.float32(0))),
+        ("mjx.step alone", repeat(mjx_only, steps),
          lambda: (lambda s: (s.qpos, s.qvel, jax.random.PRNGKey(4)))(first())),
-        (f"rays alone ({n} x {a.num_rays} rays)", scan(rays_only), rays_carry),
+        (f"rays alone ({n} x {a.num_rays} rays)", repeat(rays_only, steps), rays_carry),
     ]
 
 
