@@ -355,6 +355,30 @@ class FlockEnv:
 
     def step_autoreset_batch(self, key: jax.Array, state: State, action: jax.Array,
                              params: Params | None = None) -> tuple[State, Step]:
-        """``step_autoreset`` over a leading env axis; one key per call, split per env."""
-        keys = jax.random.split(key, action.shape[0])
-        return jax.vmap(self.step_autoreset, in_axes=(0, 0, 0, None))(keys, state, action, params)
+        """``step_autoreset`` over a leading env axis; one key per call, split per env.
+
+        A reset draws a whole layout, which costs more than a step. With 64 envs or more, only the envs
+        whose episode ended are reset (up to an eighth of them at once; more fall back to resetting
+        all and selecting), which gives the same results as resetting every env and selecting.
+        Under an outer ``vmap`` the branch becomes a select and both sides run: vmap this with fewer
+        than 64 envs per program there.
+        """
+        num = action.shape[0]
+        keys = jax.random.split(key, num)
+        if num < 64:
+            return jax.vmap(self.step_autoreset, in_axes=(0, 0, 0, None))(keys, state, action, params)
+        new, out = self.step_batch(state, action, params)
+        done = out.terminated | out.truncated
+        room = num // 8
+
+        def some(new):
+            idx = jnp.nonzero(done, size=room, fill_value=num)[0]
+            fresh = jax.vmap(self.reset, in_axes=(0, None))(keys[jnp.minimum(idx, num - 1)], params)
+            return jax.tree.map(lambda n, f: n.at[idx].set(f, mode="drop"), new, fresh)
+
+        def every(new):
+            fresh = jax.vmap(self.reset, in_axes=(0, None))(keys, params)
+            return jax.tree.map(lambda f, n: jnp.where(done.reshape((num,) + (1,) * (n.ndim - 1)), f, n), fresh, new)
+
+        new = jax.lax.cond(done.sum() <= room, some, every, new)
+        return new, out.replace(obs=new.obs, info=dict(out.info, final_obs=out.obs))

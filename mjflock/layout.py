@@ -15,6 +15,10 @@ from flax import struct
 from mjflock import sensors
 
 _CANDIDATES = 8
+# Agents starting close together rarely keep their distances by chance (with start_radius 1.5 and
+# 1.5 apart, one random start in 17 does), so the start gets many candidates: they are cheap, and a
+# redraw of the whole layout under vmap makes every env wait for the unluckiest one.
+_START_CANDIDATES = 128
 
 
 @struct.dataclass
@@ -49,8 +53,8 @@ def _draw_start(key, centre_area, radius, agent_radius, separation):
     n = agent_radius.shape[0]
     k_centre, k_r, k_a = jax.random.split(key, 3)
     centre = jax.random.uniform(k_centre, (2,), minval=-centre_area, maxval=centre_area)
-    r = radius * jnp.sqrt(jax.random.uniform(k_r, (_CANDIDATES, n)))
-    a = jax.random.uniform(k_a, (_CANDIDATES, n), maxval=2 * jnp.pi)
+    r = radius * jnp.sqrt(jax.random.uniform(k_r, (_START_CANDIDATES, n)))
+    a = jax.random.uniform(k_a, (_START_CANDIDATES, n), maxval=2 * jnp.pi)
     pos = centre + jnp.stack([r * jnp.cos(a), r * jnp.sin(a)], axis=-1)  # (C, n, 2)
     gap = jnp.linalg.norm(pos[:, :, None] - pos[:, None, :], axis=-1)
     need = agent_radius[:, None] + agent_radius[None, :] + separation

@@ -156,3 +156,22 @@ def test_params_are_traced_without_recompiling(env):
     r2 = f(dataclasses.replace(p, w_time=100.0), jax.random.PRNGKey(0))
     assert len(calls) == 1
     assert not np.allclose(r1, r2)
+
+
+def test_batched_autoreset_resets_only_ended_envs_with_the_same_result(env):
+    # 64 envs take the path that resets only the ended ones; the per-env function is the reference.
+    num = 64
+
+    def roll(step):
+        def body(s, k):
+            ka, kr = jax.random.split(k)
+            a = jax.random.uniform(ka, (num, 3, 2), minval=-1, maxval=1)
+            s, o = step(kr, s, a)
+            return s, (o.obs, o.reward, o.terminated | o.truncated)
+        return jax.jit(lambda k: jax.lax.scan(body, env.reset_batch(k, num), jax.random.split(k, 30))[1])
+
+    per_env = lambda k, s, a: jax.vmap(env.step_autoreset, in_axes=(0, 0, 0))(jax.random.split(k, num), s, a)  # noqa: E731
+    a, b = roll(env.step_autoreset_batch)(jax.random.PRNGKey(3)), roll(per_env)(jax.random.PRNGKey(3))
+    assert int(a[2].sum()) > 0
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_allclose(np.asarray(x, np.float64), np.asarray(y, np.float64), atol=1e-5)

@@ -121,3 +121,21 @@ def test_cli_help_documents_options():
     assert p.returncode == 0
     for flag in ("--preset", "--variants", "--num-seeds", "--resume", "--protocol.pretrain-steps", "--learner.alpha-actor"):
         assert flag in p.stdout
+
+
+def test_load_policy_and_replay_a_trained_run(uninterrupted, tmp_path):
+    from training.policy import load_policy
+    from viz import replay
+
+    _, run_dir = uninterrupted
+    env, pwd = load_policy(run_dir, seed=0, variant="pwd")
+    _, maddpg = load_policy(run_dir, seed=0, variant="maddpg")
+    obs = env.reset(jax.random.PRNGKey(0)).obs
+    a = np.asarray(pwd(obs))
+    assert a.shape == (env.num_agents, 2) and np.all(np.abs(a) <= 1)
+    np.testing.assert_array_equal(a, np.asarray(pwd(obs)))
+    assert not np.allclose(a, np.asarray(maddpg(obs)))
+    with pytest.raises(ValueError, match="not variant"):
+        load_policy(run_dir, seed=7)
+    out = replay.main(replay.Args(source="run", path=run_dir, episodes=(1,), out=tmp_path / "run.rrd"))
+    assert out.exists() and out.stat().st_size > 0

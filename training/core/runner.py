@@ -140,7 +140,8 @@ def config_from_json(d: dict) -> RunConfig:
     """Rebuild a :class:`RunConfig` from config.json."""
     p = Protocol(**{k: tuple(v) if isinstance(v, list) else v for k, v in d["protocol"].items()})
     lc = LearnerConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d["learner"].items()})
-    rest = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k not in ("protocol", "learner", "algo")}
+    names = {f.name for f in dataclasses.fields(RunConfig)} - {"protocol", "learner"}
+    rest = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k in names}
     return RunConfig(**rest, protocol=p, learner=lc)
 
 

@@ -1,0 +1,42 @@
+"""Trained actors from a run folder, as plain policy functions (for replay, evaluation, other tools)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+import mjflock
+from training.core import checkpoint
+from training.core.learner import Learner
+from training.core.runner import config_from_json
+
+
+def load_policy(run_dir, seed: int = 0, variant: str | None = None):
+    """``(env, policy_fn)`` for the run of ``seed`` (and ``variant``, default the folder's first) in a run folder.
+
+    ``policy_fn(obs (..., n, obs_size)) -> action (..., n, 2)`` is the noise-free actor of the latest
+    checkpoint. Refuses a folder without config.json or checkpoint, or a seed it does not hold.
+    """
+    run_dir = Path(run_dir)
+    path = run_dir / "config.json"
+    if not path.exists():
+        raise FileNotFoundError(f"{run_dir} is not a run folder (no config.json); pass the folder training wrote.")
+    cfg = config_from_json(json.loads(path.read_text()))
+    runs = [(v, cfg.seed + s) for v in cfg.variants for s in range(cfg.num_seeds)]
+    variant = cfg.variants[0] if variant is None else variant
+    if (variant, seed) not in runs:
+        raise ValueError(f"{run_dir} holds runs {runs}, not variant {variant!r} with seed {seed}.")
+    env = mjflock.make(cfg.arena)
+    learner = Learner(env, cfg.learner)
+    from training.variants import VARIANTS
+
+    switches = jax.tree.map(lambda *x: jnp.asarray(x, jnp.float32), *[VARIANTS[v] for v, _ in runs])
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(len(runs)))
+    template = jax.eval_shape(jax.vmap(learner.init), keys, switches)
+    template = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), template)
+    ts, _ = checkpoint.load(run_dir / "checkpoints" / "state.npz", template)
+    actor = jax.tree.map(lambda x: x[runs.index((variant, seed))], ts.nets.actor)
+    return env, learner.policy_fn(actor)
