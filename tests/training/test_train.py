@@ -66,6 +66,13 @@ def test_resume_at_every_chunk_equals_uninterrupted_run(program, uninterrupted, 
     assert strip(out["entries"]) == strip(full["entries"])
 
 
+def test_tensorboard_option_writes_event_files(program, uninterrupted, tmp_path):
+    _, run_dir = uninterrupted
+    assert not (run_dir / "tensorboard").exists()  # off by default
+    program.with_changes(run_dir=str(tmp_path / "tb"), tensorboard=True).run()
+    assert any((tmp_path / "tb" / "tensorboard").rglob("events.out.tfevents.*"))
+
+
 def test_run_folder_is_never_overwritten(program, uninterrupted):
     _, run_dir = uninterrupted
     with pytest.raises(FileExistsError, match="--resume"):

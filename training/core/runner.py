@@ -104,6 +104,9 @@ class RunConfig:
     """Checkpoint and exit once this much wall time has passed (for GPU commands with a time limit)."""
     shard: bool = False
     """Spread the runs over every device (a 1-D ``jax.sharding`` mesh named 'runs'); runs must divide evenly."""
+    tensorboard: bool = False
+    """Also write metrics.jsonl as TensorBoard event files under run_dir/tensorboard/ at the end (needs
+    ``pip install 'mjflock[tensorboard]'``; off by default: metrics.jsonl is the record)."""
     distributed: bool = False
     """Call ``jax.distributed.initialize()`` first (one process per host; see docs/scale-out.md)."""
     protocol: Protocol = Protocol()
@@ -353,6 +356,10 @@ class Program:
 
         results = self.summarize(host["evals"])
         self._record(ts)
+        if cfg.tensorboard:
+            from training.export import write_tensorboard
+
+            write_tensorboard(self.run_dir)
         print(results["table"])
         print(f"run folder: {self.run_dir} ({time.time() - t_start:.0f} s this call)")
         return results
