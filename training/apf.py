@@ -43,16 +43,17 @@ no memory) before it hit one. Rollouts (:func:`rollout_episodes`) work for any c
 from __future__ import annotations
 
 import dataclasses
-import functools
 from collections.abc import Callable
 from typing import Any
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from flax import struct
 
 import mjflock
+
+# Rollouts of any controller live in training/core/evaluate.py; they stay importable from here.
+from training.core.evaluate import EPISODE_METRICS, TRAJECTORY_FIELDS, rollout_episodes, summarize  # noqa: F401
 
 
 @struct.dataclass
@@ -173,103 +174,6 @@ def apf_policy(env: mjflock.FlockEnv, config: APFConfig) -> tuple[Callable[[Any,
     return _apf_policy, (config.validate(), jnp.asarray(env.arena.ray_angle, jnp.float32))
 
 
-EPISODE_METRICS = ("success", "collision", "return", "flock_distance", "length", "force")
-"""Per-episode metrics :func:`rollout_episodes` returns, each read from the step that ends the episode."""
-
-TRAJECTORY_FIELDS = ("obs", "action", "reward", "next_obs", "terminated", "truncated", "valid")
-"""Per-step arrays :func:`rollout_episodes` returns with ``trajectories=True``, shaped (E, T, ...)."""
-
-
-def _where_env(mask, a, b):
-    return jnp.where(mask.reshape(mask.shape + (1,) * (a.ndim - mask.ndim)), a, b)
-
-
-@functools.lru_cache(maxsize=32)
-def _compiled_rollout(env, policy_fn, max_steps: int, trajectories: bool, with_policy_params: bool):
-    def run(keys, params, policy_params):
-        act = (lambda o: policy_fn(policy_params, o)) if with_policy_params else policy_fn
-        state = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
-        num_envs = keys.shape[0]
-        final = {
-            "success": jnp.zeros(num_envs, bool), "collision": jnp.zeros(num_envs, bool),
-            "return": jnp.zeros(num_envs), "flock_distance": jnp.zeros(num_envs),
-            "length": jnp.zeros(num_envs, jnp.int32), "force": jnp.zeros(num_envs),
-        }
-
-        def body(carry, _):
-            state, alive, final = carry
-            action = jnp.clip(act(state.obs), -1.0, 1.0)
-            new, out = env.step_batch(state, action, params)
-            done = out.terminated | out.truncated
-            ending = alive & done
-            info = out.info
-            now = {
-                "success": info["success"], "collision": info["collision"], "return": info["episode/return"],
-                "flock_distance": info["episode/flock_distance"], "length": info["episode/length"],
-                "force": info["episode/force"],
-            }
-            final = jax.tree.map(lambda f, m: jnp.where(ending, m, f), final, now)
-            step = None
-            if trajectories:
-                step = {"obs": state.obs, "action": action, "reward": out.reward, "next_obs": out.obs,
-                        "terminated": out.terminated, "truncated": out.truncated, "valid": alive}
-            # Episodes that ended stay frozen at their last state; their later steps are masked out.
-            state = jax.tree.map(lambda a, b: _where_env(alive, a, b), new, state)
-            return (state, alive & ~done, final), step
-
-        (_, _, final), steps = jax.lax.scan(body, (state, jnp.ones(num_envs, bool), final), None, length=max_steps)
-        if trajectories:
-            final = dict(final, **{k: jnp.swapaxes(v, 0, 1) for k, v in steps.items()})
-        return final
-
-    return jax.jit(run)
-
-
-def rollout_episodes(env: mjflock.FlockEnv, policy_fn: Callable, key: jax.Array, num_episodes: int,
-                     params: mjflock.Params | None = None, *, trajectories: bool = False, policy_params: Any = None,
-                     chunk_size: int = 1000, progress: Callable[[int], Any] | None = None) -> dict[str, np.ndarray]:
-    """Run ``num_episodes`` fresh episodes of a controller, in parallel, and return what happened.
-
-    ``policy_fn(obs)`` maps observations (num_envs, n, obs_size) to actions (num_envs, n, 2); with
-    ``policy_params`` given it is called as ``policy_fn(policy_params, obs)``, so that new weights
-    (a pytree) need no recompile. Episode ``i`` starts from ``env.reset(split(key, num_episodes)[i])``
-    and runs without auto-reset for ``params.max_steps`` steps; an episode that ends stays frozen.
-    Episodes run ``chunk_size`` at a time (the last chunk padded), and ``progress(k)`` is called after
-    each chunk with the ``k`` episodes it finished (``tqdm.update`` fits).
-
-    Returns numpy arrays: per episode (E,) every :data:`EPISODE_METRICS` entry, read at its last step;
-    with ``trajectories=True`` also every :data:`TRAJECTORY_FIELDS` entry shaped (E, T, ...) with
-    T = ``max_steps``: ``obs`` and ``next_obs`` (E, T, n, obs_size), ``action`` (E, T, n, 2) as applied
-    (clipped to [-1, 1]), ``reward`` (E, T, n), ``terminated``, ``truncated`` and ``valid`` (E, T): a
-    step is valid while its episode had not yet ended.
-    """
-    if int(num_episodes) < 1 or int(chunk_size) < 1:
-        raise ValueError(f"rollout_episodes: num_episodes ({num_episodes}) and chunk_size ({chunk_size}) must be >= 1.")
-    params = env.default_params if params is None else params
-    max_steps = int(params.max_steps)
-    run = _compiled_rollout(env, policy_fn, max_steps, bool(trajectories), policy_params is not None)
-    keys = jax.random.split(key, num_episodes)
-    chunk = min(int(chunk_size), int(num_episodes))
-    parts: list[dict[str, np.ndarray]] = []
-    for start in range(0, num_episodes, chunk):
-        chunk_keys = keys[start:start + chunk]
-        real = chunk_keys.shape[0]
-        if real < chunk:
-            chunk_keys = jnp.concatenate([chunk_keys, jnp.broadcast_to(chunk_keys[-1:], (chunk - real,) + keys.shape[1:])])
-        out = jax.device_get(run(chunk_keys, params, policy_params))
-        parts.append({k: np.asarray(v)[:real] for k, v in out.items()})
-        if progress is not None:
-            progress(real)
-    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-
-
-def summarize(episodes: dict[str, np.ndarray]) -> dict[str, float]:
-    """Means over episodes: ``success_rate``, ``return``, ``flock_distance``, ``length``, ``force``."""
-    return {
-        "success_rate": float(np.mean(episodes["success"])), "return": float(np.mean(episodes["return"])),
-        "flock_distance": float(np.mean(episodes["flock_distance"])), "length": float(np.mean(episodes["length"])),
-        "force": float(np.mean(episodes["force"])),
-    }
 
 
 def evaluate_apf(env: mjflock.FlockEnv, config: APFConfig, key: jax.Array, num_episodes: int,
