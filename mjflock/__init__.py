@@ -30,6 +30,9 @@ def register(name: str, path_or_builder: str | os.PathLike | Callable[[], str], 
         raise ValueError("register: the arena name must be a non-empty string.")
     if name in _REGISTRY and not overwrite:
         raise ValueError(f"register: an arena named '{name}' is already registered; pass overwrite=True to replace it.")
+    if (ASSETS / f"{name}.xml").exists() and not overwrite:
+        raise ValueError(f"register: '{name}' is a shipped arena (assets/{name}.xml); choose another name, or pass "
+                         "overwrite=True to hide it.")
     if not callable(path_or_builder) and not os.path.exists(path_or_builder):
         raise ArenaError(f"register: no MJCF file at '{path_or_builder}'.")
     _REGISTRY[name] = path_or_builder

@@ -135,6 +135,8 @@ def test_register_round_trip_and_errors(registry, tmp_path):
     with pytest.raises(ValueError, match="an arena named 'two_agents' is already registered; pass overwrite=True"):
         mjflock.register("two_agents", path)
     mjflock.register("two_agents", mjflock.ASSETS / "flocking.xml", overwrite=True)
+    with pytest.raises(ValueError, match="'corridor' is a shipped arena"):
+        mjflock.register("corridor", path)
     assert mjflock.resolve_arena("two_agents").num_agents == 3
     with pytest.raises(mjflock.ArenaError, match="no MJCF file at '.*missing.xml'"):
         mjflock.register("missing", tmp_path / "missing.xml")
