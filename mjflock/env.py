@@ -34,7 +34,7 @@ from mujoco import mjx
 
 from mjflock import rewards, sensors
 from mjflock.arena import Arena, ArenaError
-from mjflock.layout import Layout, Scene, _draw_obstacles, _draw_start, _draw_target, draw_layout, layout_is_valid
+from mjflock.layout import Layout, Scene, draw_layout, draw_once, is_valid
 
 
 def force_vector(action: jax.Array) -> jax.Array:
@@ -211,15 +211,7 @@ class FlockEnv:
         keys = jax.random.split(jax.random.PRNGKey(0), samples)
 
         def one(k):
-            k1, k2, k3 = jax.random.split(k, 3)
-            start = _draw_start(k1, self._consts.start_area, self._consts.start_radius, self._radius,
-                                params.start_separation)
-            target = _draw_target(k2, self._consts.map_size, self._consts.target_margin)
-            obst = self._arena_scene if self._consts.obstacle_area is None else _draw_obstacles(
-                k3, self._arena_scene, self._consts.obstacle_area, self._consts.obstacle_size_range, start,
-                target, self._radius, params.start_clearance, params.target_clearance)
-            return layout_is_valid(Layout(obst, start, target), self._static, self._radius, self._consts.map_size,
-                                   params.start_clearance, params.start_separation, params.target_clearance)
+            return is_valid(draw_once(k, self._arena_scene, self._consts, params), self._static, self._consts, params)
 
         rate = float(jnp.mean(jax.jit(jax.vmap(one))(keys)))
         if rate < 0.02:

@@ -126,6 +126,27 @@ def layout_is_valid(layout: Layout, static: Scene, agent_radius, map_size, clear
     )
 
 
+def draw_once(key, arena_scene: Scene, consts, params) -> Layout:
+    """One draw of an episode layout, not yet checked (see :func:`is_valid`)."""
+    k_start, k_target, k_obst = jax.random.split(key, 3)
+    start = _draw_start(k_start, consts.start_area, consts.start_radius, consts.agent_radius,
+                        params.start_separation)
+    target = _draw_target(k_target, consts.map_size, consts.target_margin)
+    if consts.obstacle_area is None:
+        obstacles = arena_scene
+    else:
+        obstacles = _draw_obstacles(k_obst, arena_scene, consts.obstacle_area, consts.obstacle_size_range,
+                                    start, target, consts.agent_radius, params.start_clearance,
+                                    params.target_clearance)
+    return Layout(obstacles, start, target)
+
+
+def is_valid(layout: Layout, static: Scene, consts, params):
+    """:func:`layout_is_valid` with the arena's numbers and the env's clearances."""
+    return layout_is_valid(layout, static, consts.agent_radius, consts.map_size, params.start_clearance,
+                           params.start_separation, params.target_clearance)
+
+
 def draw_layout(key, arena_scene: Scene, static: Scene, consts, params) -> Layout:
     """Draw one valid episode layout; redraws (rarely) until it is valid.
 
@@ -133,28 +154,11 @@ def draw_layout(key, arena_scene: Scene, static: Scene, consts, params) -> Layou
     ``consts`` the arena's layout numbers (see :class:`mjflock.env.EnvConsts`).
     """
 
-    def draw(k):
-        k_start, k_target, k_obst = jax.random.split(k, 3)
-        start = _draw_start(k_start, consts.start_area, consts.start_radius, consts.agent_radius,
-                            params.start_separation)
-        target = _draw_target(k_target, consts.map_size, consts.target_margin)
-        if consts.obstacle_area is None:
-            obstacles = arena_scene
-        else:
-            obstacles = _draw_obstacles(k_obst, arena_scene, consts.obstacle_area, consts.obstacle_size_range,
-                                        start, target, consts.agent_radius, params.start_clearance,
-                                        params.target_clearance)
-        return Layout(obstacles, start, target)
-
-    def valid(layout):
-        return layout_is_valid(layout, static, consts.agent_radius, consts.map_size, params.start_clearance,
-                               params.start_separation, params.target_clearance)
-
     def body(carry):
         i, _, _ = carry
-        layout = draw(jax.random.fold_in(key, i))
-        return i + 1, layout, valid(layout)
+        layout = draw_once(jax.random.fold_in(key, i), arena_scene, consts, params)
+        return i + 1, layout, is_valid(layout, static, consts, params)
 
-    first = draw(jax.random.fold_in(key, 0))
-    _, layout, _ = jax.lax.while_loop(lambda c: ~c[2], body, (jnp.int32(1), first, valid(first)))
+    first = draw_once(jax.random.fold_in(key, 0), arena_scene, consts, params)
+    _, layout, _ = jax.lax.while_loop(lambda c: ~c[2], body, (jnp.int32(1), first, is_valid(first, static, consts, params)))
     return layout
