@@ -241,15 +241,19 @@ class Learner:
                    "loss/qfilter_kept": kept}
         return ga, gc, metrics
 
-    def update(self, nets: Nets, source: rb.BufferState, bc_source: rb.BufferState | None, w: Weights, key):
-        """One update of every agent's actor and critic, each on its own minibatch, then soft targets.
-
-        ``bc_source`` None: the BC term clones the minibatch itself (pretraining). Otherwise a
-        demonstration minibatch is drawn from it (MARLwD's online phase).
-        """
+    def sample(self, source: rb.BufferState, bc_source: rb.BufferState | None, key):
+        """Every agent's own minibatch (leaves (n, M, ...)), scaled; and a demonstration one if ``bc_source``."""
         k_b, k_d = jax.random.split(key)
         batch = self._scaled(rb.sample(source, k_b, (self.n, self.cfg.batch_size)))
         bc_batch = None if bc_source is None else self._scaled(rb.sample(bc_source, k_d, (self.n, self.cfg.demo_batch)))
+        return batch, bc_batch
+
+    def update(self, nets: Nets, batch: rb.Transition, bc_batch: rb.Transition | None, w: Weights):
+        """One update of every agent's actor and critic, each on its own minibatch, then soft targets.
+
+        ``bc_batch`` None: the BC term clones the minibatch itself (pretraining). Otherwise it is a
+        demonstration minibatch (MARLwD's online phase). Batches come from :meth:`sample`.
+        """
         ga, gc, metrics = jax.vmap(self._agent_losses, in_axes=(0, 0, 0, 0, 0, None, 0, None))(
             jnp.arange(self.n), nets.actor, nets.critic, batch, bc_batch, nets.target_actor, nets.target_critic, w)
         ua, actor_opt = jax.vmap(self.opt.update)(ga, nets.actor_opt, nets.actor)
@@ -283,7 +287,7 @@ class Learner:
 
         def body(ts, _):
             key, k = jax.random.split(ts.key)
-            nets, metrics = self.update(ts.nets, demos, None, w, k)
+            nets, metrics = self.update(ts.nets, *self.sample(demos, None, k), w)
             on = s.pretrain > 0
             return ts.replace(key=key, nets=self._select(on, nets, ts.nets),
                               pretrain_steps=ts.pretrain_steps + on.astype(jnp.int32)), metrics
@@ -321,11 +325,22 @@ class Learner:
             # Only the networks are frozen once a run has its episodes: masking the buffer would copy it.
             learn = active & (buffer.size >= jnp.maximum(cfg.learning_starts, cfg.batch_size))
 
-            def one_update(nets, k):
-                upd, met = self.update(nets, buffer, demos, w, k)
-                return self._select(learn, upd, nets), met
+            # The updates run in a while loop whose trip count is traced (0 while a run does not
+            # learn), each drawing its minibatches from the buffer inside the loop. Gathered in the
+            # loop's own body, XLA cannot fuse the buffer write into the minibatch gather; that fusion
+            # (what an inlined one-update lax.scan gets) keeps the old buffer alive beside the new one
+            # and copies the whole buffer every iteration: 8.8 ms instead of 1.1 ms per CPU iteration
+            # at 300,000 rows (benchmarks/train_throughput_cpu.md).
+            def one_update(u, carry):
+                nets, met_sum = carry
+                nets, met = self.update(nets, *self.sample(buffer, demos, jax.random.fold_in(k_upd, u)), w)
+                return nets, jax.tree.map(lambda a, b: a + b, met_sum, met)
 
-            nets, met = jax.lax.scan(one_update, ts.nets, jax.random.split(k_upd, cfg.updates_per_iteration))
+            n_updates = jnp.where(learn, cfg.updates_per_iteration, 0)
+            shapes = jax.eval_shape(lambda: self.update(ts.nets, *self.sample(buffer, demos, k_upd), w)[1])
+            met0 = jax.tree.map(lambda m: jnp.zeros(m.shape, m.dtype), shapes)
+            nets, met = jax.lax.fori_loop(0, n_updates, one_update, (ts.nets, met0))
+            met = jax.tree.map(lambda m: m / jnp.maximum(n_updates, 1), met)
             new = ts.replace(
                 nets=nets, key=key, env_state=env_state, buffer=buffer,
                 iterations=ts.iterations + active.astype(jnp.int32),
@@ -338,10 +353,12 @@ class Learner:
                 "return": jnp.where(active, jnp.where(done, out.info["episode/return"], 0.0).sum(), 0.0),
                 "length": jnp.where(active, jnp.where(done, out.info["episode/length"], 0).sum(), 0),
             }
-            return new, (stats, jax.tree.map(jnp.mean, met))
+            return new, (stats, met, learn)
 
-        ts, (stats, met) = jax.lax.scan(iteration, ts, None, length=iterations)
-        return ts, jax.tree.map(jnp.sum, stats) | jax.tree.map(jnp.mean, met)
+        ts, (stats, met, learned) = jax.lax.scan(iteration, ts, None, length=iterations)
+        # Loss metrics: the mean over the iterations that made updates.
+        met = jax.tree.map(lambda m: jnp.sum(m * learned) / jnp.maximum(learned.sum(), 1), met)
+        return ts, jax.tree.map(jnp.sum, stats) | met
 
     def evaluate(self, ts: TrainState, key: jax.Array, num_episodes: int):
         """Noise-free episodes of the current actors: success rate, return, flock distance, length, force."""
