@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import statistics
 import time
 from pathlib import Path
@@ -49,8 +50,13 @@ def measure(env, runs: int, variants: list[str], pretrain_steps: int, iterations
     k = jax.random.PRNGKey(1)
     demos = rb.from_arrays(jax.tree.map(
         lambda x: jax.random.uniform(k, (20_000,) + x.shape).astype(x.dtype), learner.example))
-    pre = jax.jit(jax.vmap(learner.pretrain_chunk, in_axes=(0, None, None)), static_argnums=2)
-    onl = jax.jit(jax.vmap(learner.online_chunk, in_axes=(0, None, None, None)), static_argnums=2)
+    pre = jax.jit(jax.vmap(learner.pretrain_chunk, in_axes=(0, None, None)), static_argnums=2, donate_argnums=0)
+    onl = jax.jit(jax.vmap(learner.online_chunk, in_axes=(0, None, None, None)), static_argnums=2, donate_argnums=0)
+    # A regression check of the compiled program: XLA must write the replay buffer in place, not copy
+    # it every iteration (learner.online_chunk says how that was once the case).
+    hlo = onl.lower(ts, demos if any_demo else None, iterations, 10**9).compile().as_text()
+    big = re.compile(rf"[\[,]{cfg.buffer_size}[,\]]")
+    buffer_copies = sum(1 for line in hlo.splitlines() if " copy(" in line and big.search(line.split(" copy(")[0]))
     t0 = time.perf_counter()
     ts, _ = pre(ts, demos, pretrain_steps)
     ts, _ = onl(ts, demos if any_demo else None, iterations, 10**9)
@@ -74,7 +80,7 @@ def measure(env, runs: int, variants: list[str], pretrain_steps: int, iterations
     pre_best, pre_med = _time(run_pre, reps)
     on_best, on_med = _time(run_onl, reps)
     return {
-        "runs": runs, "variants": sorted(set(names)), "compile_s": compile_s,
+        "runs": runs, "variants": sorted(set(names)), "compile_s": compile_s, "buffer_copies": buffer_copies,
         "pretrain_update_us": 1e6 * pre_best / pretrain_steps, "pretrain_update_us_median": 1e6 * pre_med / pretrain_steps,
         "updates_per_s": runs * pretrain_steps / pre_best,
         "iteration_us": 1e6 * on_best / iterations, "iteration_us_median": 1e6 * on_med / iterations,
@@ -90,22 +96,24 @@ def main():
     ap.add_argument("--pretrain-steps", type=int, default=2_000)
     ap.add_argument("--iterations", type=int, default=2_000)
     ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--buffer-size", type=int, default=300_000, help="replay capacity per run (the paper: 300,000)")
     ap.add_argument("--out", type=str, default=None)
     args = ap.parse_args()
     env = mjflock.make("flocking")
-    cfg = LearnerConfig(learning_starts=32)  # the paper preset: 1 env, 1 update per transition
+    cfg = LearnerConfig(learning_starts=32, buffer_size=args.buffer_size)  # the paper preset: 1 env, 1 update per transition
     rows = [measure(env, r, args.variants, args.pretrain_steps, args.iterations, args.reps, cfg) for r in args.runs]
     dev = jax.devices()[0]
     header = (f"device: {dev.platform} {dev.device_kind}; jax {jax.__version__}, mujoco {mujoco.__version__}; "
               f"{time.strftime('%Y-%m-%d')}; replay buffer {estimate_buffer_bytes(Learner(env, cfg)) / 2**20:.1f} MiB "
-              f"per run (300,000 transitions)\n"
+              f"per run ({args.buffer_size:,} transitions)\n"
               f"command: python benchmarks/train_throughput.py --runs {' '.join(map(str, args.runs))} "
-              f"--variants {' '.join(args.variants)} --pretrain-steps {args.pretrain_steps} --iterations {args.iterations}")
+              f"--variants {' '.join(args.variants)} --pretrain-steps {args.pretrain_steps} --iterations {args.iterations} --buffer-size {args.buffer_size}")
     lines = [header, "", "| runs | variants | pretrain update µs | updates/s (all runs) | online iteration µs | "
-             "env steps/s (all runs) | compile s |", "| --- | --- | --- | --- | --- | --- | --- |"]
+             "env steps/s (all runs) | compile s | buffer copies in the compiled chunk |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         lines.append(f"| {r['runs']} | {' '.join(r['variants'])} | {r['pretrain_update_us']:.0f} | {r['updates_per_s']:.3g} "
-                     f"| {r['iteration_us']:.0f} | {r['env_steps_per_s']:.3g} | {r['compile_s']:.0f} |")
+                     f"| {r['iteration_us']:.0f} | {r['env_steps_per_s']:.3g} | {r['compile_s']:.0f} | {r['buffer_copies']} |")
     lines += ["", "Projection of the paper preset (300,000 pretraining updates + 200,000 episodes x L steps, one "
               "iteration per step), from the measured latencies above:", "",
               "| runs | L = 47 (trained policies, paper) | L = 100 (every episode to the limit) |", "| --- | --- | --- |"]

@@ -176,8 +176,8 @@ class Program:
         L = self.learner
         self.sharding = self._run_sharding() if config.shard else None
         self._init = jax.jit(jax.vmap(L.init), out_shardings=self.sharding)
-        self._pretrain = jax.jit(jax.vmap(L.pretrain_chunk, in_axes=(0, None, None)), static_argnums=2)
-        self._online = jax.jit(jax.vmap(L.online_chunk, in_axes=(0, None, None, None)), static_argnums=2)
+        self._pretrain = jax.jit(jax.vmap(L.pretrain_chunk, in_axes=(0, None, None)), static_argnums=2, donate_argnums=0)
+        self._online = jax.jit(jax.vmap(L.online_chunk, in_axes=(0, None, None, None)), static_argnums=2, donate_argnums=0)
         self._evaluate = jax.jit(jax.vmap(L.evaluate, in_axes=(0, None, None)), static_argnums=2)
 
     def _run_sharding(self):
