@@ -107,13 +107,15 @@ def main():
               f"{time.strftime('%Y-%m-%d')}; replay buffer {estimate_buffer_bytes(Learner(env, cfg)) / 2**20:.1f} MiB "
               f"per run ({args.buffer_size:,} transitions)\n"
               f"command: python benchmarks/train_throughput.py --runs {' '.join(map(str, args.runs))} "
-              f"--variants {' '.join(args.variants)} --pretrain-steps {args.pretrain_steps} --iterations {args.iterations} --buffer-size {args.buffer_size}")
+              f"--variants {' '.join(args.variants)} --pretrain-steps {args.pretrain_steps} --iterations {args.iterations} "
+              f"--buffer-size {args.buffer_size}")
     lines = [header, "", "| runs | variants | pretrain update µs | updates/s (all runs) | online iteration µs | "
              "env steps/s (all runs) | compile s | buffer copies in the compiled chunk |",
              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
-        lines.append(f"| {r['runs']} | {' '.join(r['variants'])} | {r['pretrain_update_us']:.0f} | {r['updates_per_s']:.3g} "
-                     f"| {r['iteration_us']:.0f} | {r['env_steps_per_s']:.3g} | {r['compile_s']:.0f} | {r['buffer_copies']} |")
+        lines.append(f"| {r['runs']} | {' '.join(r['variants'])} | {r['pretrain_update_us']:.0f} "
+                     f"| {r['updates_per_s']:.3g} | {r['iteration_us']:.0f} | {r['env_steps_per_s']:.3g} "
+                     f"| {r['compile_s']:.0f} | {r['buffer_copies']} |")
     lines += ["", "Projection of the paper preset (300,000 pretraining updates + 200,000 episodes x L steps, one "
               "iteration per step), from the measured latencies above:", "",
               "| runs | L = 47 (trained policies, paper) | L = 100 (every episode to the limit) |", "| --- | --- | --- |"]
