@@ -49,6 +49,16 @@ def force_vector(action: jax.Array) -> jax.Array:
     return magnitude[..., None] * jnp.stack([jnp.cos(angle), jnp.sin(angle)], axis=-1)
 
 
+def action_from_force(force: jax.Array) -> jax.Array:
+    """The action that means ``force`` (..., 2), in units of the largest force: the inverse of :func:`force_vector`.
+
+    Forces longer than 1 are cut to length 1; a zero force gets the angle 0.
+    """
+    magnitude = jnp.minimum(jnp.linalg.norm(force, axis=-1), 1.0)
+    angle = jnp.arctan2(force[..., 1], force[..., 0])
+    return jnp.stack([2.0 * magnitude - 1.0, angle / jnp.pi], axis=-1)
+
+
 @struct.dataclass
 class Params:
     """Task parameters, a pytree of numbers: change them per run (or trace them) without recompiling.

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from mjflock.env import FlockEnv, Params, force_vector
+from mjflock.env import FlockEnv, Params, action_from_force, force_vector
 from training.core import buffer as rb
 from training.core import losses
 from training.core.evaluate import rollout_metrics
@@ -45,7 +45,8 @@ class LearnerConfig:
     learning_starts: int = 1_000
     """Transitions in the replay buffer before online updates begin."""
     noise_start: float = 0.3
-    """Std of the Gaussian exploration noise at the first episode (the paper does not give its process)."""
+    """Std of the Gaussian exploration noise on each force component, in units of the largest force, at
+    the first episode (the paper does not give its process)."""
     noise_end: float = 0.05
     """Std after the last training episode, decayed linearly in episodes."""
     alpha_critic: float = 2e-5
@@ -162,14 +163,17 @@ class Learner:
     # ---------------------------------------------------------------- networks
     def act(self, actor_params, obs):
         """Deterministic joint action (..., n, 2) from raw joint observations (..., n, obs)."""
-        return self._act_scaled(actor_params, obs * self.obs_scale)
+        return action_from_force(self._act_scaled(actor_params, obs * self.obs_scale))
 
     def _act_scaled(self, actor_params, obs):
+        """Joint forces (..., n, 2) from scaled joint observations: what the losses and critics use."""
         a = jax.vmap(self.actor.apply)(actor_params, jnp.moveaxis(obs, -2, 0))
         return jnp.moveaxis(a, 0, -2)
 
     def _scaled(self, batch: rb.Transition) -> rb.Transition:
-        return batch.replace(obs=batch.obs * self.obs_scale, next_obs=batch.next_obs * self.obs_scale)
+        """A sampled batch as the networks see it: scaled observations, actions as forces."""
+        return batch.replace(obs=batch.obs * self.obs_scale, next_obs=batch.next_obs * self.obs_scale,
+                             action=force_vector(batch.action))
 
     def policy_fn(self, actor_params):
         return lambda obs: self.act(actor_params, obs)
@@ -229,9 +233,9 @@ class Learner:
                 q_bc_pi = self.critic.apply(critic_i, bc_batch.obs, bc_batch.action.at[:, i].set(bc_a))
                 keep = jnp.where(w.qfilter > 0, losses.q_filter(q_demo, q_bc_pi), 1.0)
                 bc_target = bc_batch.action[:, i]
-            # Distance between the forces the actions mean (ours): the angle wraps at +-pi, so two
-            # actions that push the same way can lie 2 apart in action space.
-            bc = losses.bc_loss(force_vector(bc_a), force_vector(bc_target), keep)
+            # Distance between forces (ours): the actor outputs forces and batches hold them (the
+            # env's polar actions wrap at +-pi, where two actions that push the same way lie 2 apart).
+            bc = losses.bc_loss(bc_a, bc_target, keep)
             pg = losses.policy_loss(q_pi)
             return w.rl * w_rl * pg + w.bc * w_bc * bc, (pg, bc, jnp.mean(keep))
 
@@ -316,8 +320,10 @@ class Learner:
             active = ts.episodes < total_episodes
             obs = ts.env_state.obs
             std = self.noise_std(ts.episodes, total_episodes)
-            action = self.act(ts.nets.actor, obs) + std * jax.random.normal(k_noise, obs.shape[:-1] + (2,))
-            action = jnp.clip(action, -1.0, 1.0)
+            # Gaussian exploration noise on the force, then back onto the unit disk and into the env's action.
+            force = self._act_scaled(ts.nets.actor, obs * self.obs_scale)
+            force = force + std * jax.random.normal(k_noise, force.shape)
+            action = action_from_force(force)
             env_state, out = env.step_autoreset_batch(k_env, ts.env_state, action, self.params)
             tr = rb.Transition(obs, action, out.reward, out.info["final_obs"], out.terminated, out.truncated)
             done = out.terminated | out.truncated

@@ -27,18 +27,28 @@ class MLP(nn.Module):
 
 
 class Actor(nn.Module):
-    """pi_i(o_i) -> a_i in [-1, 1]^2."""
+    """pi_i(o_i) -> the force agent i asks for, a 2-vector of length at most 1 (units of the largest force).
+
+    The env's action is polar, (magnitude, world angle / pi), and its angle jumps from 1 to -1 where a
+    force turns through west: a network with tanh outputs cannot follow a demonstrator across that seam,
+    and cloning the APF in that parameterisation reached success 0.02-0.11 where this one reached
+    0.51-0.60 (the same demonstrations, networks and updates; ``benchmarks/learning_cpu.md``). So the
+    actor outputs a Cartesian force, shrunk radially onto the unit disk (``y / max(1, |y|)``, which keeps
+    its direction's gradient outside the disk), and ``mjflock.env.action_from_force`` turns it into the
+    env's action. The critics see forces too.
+    """
 
     hidden: Sequence[int]
     action_size: int = 2
 
     @nn.compact
     def __call__(self, obs):
-        return nn.tanh(MLP(self.hidden, self.action_size)(obs))
+        y = MLP(self.hidden, self.action_size)(obs)
+        return y / jnp.maximum(1.0, jnp.linalg.norm(y, axis=-1, keepdims=True))
 
 
 class Critic(nn.Module):
-    """Q_i(o_1..o_n, a_1..a_n): joint observations and actions, flattened."""
+    """Q_i(o_1..o_n, F_1..F_n): joint observations and the forces the agents' actions mean, flattened."""
 
     hidden: Sequence[int]
 
