@@ -15,7 +15,6 @@ import jax
 import jax.numpy as jnp
 
 import mjflock
-from training.core import buffer as rb
 from training.core.learner import Learner, LearnerConfig
 from training.demos import ensure_demos
 from training.variants import VARIANTS
@@ -28,27 +27,33 @@ def main():
     ap.add_argument("--every", type=int, default=30_000)
     ap.add_argument("--eval-episodes", type=int, default=500)
     ap.add_argument("--tau", type=float, default=0.005)
+    ap.add_argument("--batch", type=int, default=32, help="pretraining minibatch per agent (the paper: 32)")
+    ap.add_argument("--seeds", type=int, default=1, help="seeds per variant")
     ap.add_argument("--demo-path", default=None)
     args = ap.parse_args()
     env = mjflock.make("flocking")
     d = ensure_demos(env, setting="standard", episodes=3000, seed=0, path=args.demo_path)
-    demos = rb.from_arrays(rb.Transition(*(jnp.asarray(getattr(d, f)) for f in
-                                           ("obs", "action", "reward", "next_obs", "terminated", "truncated"))))
-    learner = Learner(env, LearnerConfig(tau=args.tau))
-    sw = jax.tree.map(lambda *x: jnp.asarray(x, jnp.float32), *[VARIANTS[v] for v in args.variants])
-    ts = jax.jit(jax.vmap(learner.init))(jax.vmap(jax.random.PRNGKey)(jnp.arange(len(args.variants))), sw)
+    demos = d.buffer()
+    learner = Learner(env, LearnerConfig(tau=args.tau, pretrain_batch_size=args.batch))
+    runs = [v for v in args.variants for _ in range(args.seeds)]
+    sw = jax.tree.map(lambda *x: jnp.asarray(x, jnp.float32), *[VARIANTS[v] for v in runs])
+    ts = jax.jit(jax.vmap(learner.init))(jax.vmap(jax.random.PRNGKey)(jnp.arange(len(runs))), sw)
     pre = jax.jit(jax.vmap(learner.pretrain_chunk, in_axes=(0, None, None)), static_argnums=2)
     ev = jax.jit(jax.vmap(learner.evaluate, in_axes=(0, None, None)), static_argnums=2)
     dev = jax.devices()[0]
     print(f"device {dev.platform} {dev.device_kind}; {time.strftime('%Y-%m-%d')}; demonstrations success "
-          f"{d.metadata['success_rate']:.3f}\n")
+          f"{d.metadata['success_rate']:.3f}; minibatch {args.batch}, tau {args.tau}, {args.seeds} seed(s) per "
+          f"variant (their mean), {args.eval_episodes} evaluation episodes\n")
     print("| updates | " + " | ".join(f"{v} success | {v} BC loss" for v in args.variants) + " | seconds |")
     print("| ---: |" + " ---: | ---: |" * len(args.variants) + " ---: |")
     t0 = time.time()
     for done in range(args.every, args.updates + 1, args.every):
         ts, met = pre(ts, demos, args.every)
         res = ev(ts, jax.random.PRNGKey(99), args.eval_episodes)
-        cells = [f"{float(res['success_rate'][i]):.3f} | {float(met['loss/bc'][i]):.4f}" for i in range(len(args.variants))]
+        k = args.seeds
+        success = [float(res["success_rate"][i * k:(i + 1) * k].mean()) for i in range(len(args.variants))]
+        bc = [float(met["loss/bc"][i * k:(i + 1) * k].mean()) for i in range(len(args.variants))]
+        cells = [f"{s:.3f} | {b:.4f}" for s, b in zip(success, bc, strict=True)]
         print(f"| {done:,} | " + " | ".join(cells) + f" | {time.time() - t0:.0f} |", flush=True)
 
 

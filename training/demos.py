@@ -98,6 +98,13 @@ class Demos:
     def success_rate(self) -> float:
         return float(np.mean(self.episode_success))
 
+    def buffer(self):
+        """The transitions as a full, read-only replay buffer (``training.core.buffer``) on the device."""
+        from training.core import buffer as rb
+
+        return rb.from_arrays(rb.Transition(*(jax.numpy.asarray(getattr(self, f)) for f in
+                                              ("obs", "action", "reward", "next_obs", "terminated", "truncated"))))
+
     def arrays(self) -> dict[str, np.ndarray]:
         """Every array by its file name (metadata excluded)."""
         return {name: getattr(self, name) for name in (*_STEP_ARRAYS, *_EPISODE_ARRAYS)}

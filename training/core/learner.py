@@ -36,6 +36,9 @@ class LearnerConfig:
     """Soft target update rate, applied once per update step."""
     batch_size: int = 32
     """Minibatch M, sampled independently for each agent."""
+    pretrain_batch_size: int | None = None
+    """Minibatch of the pretraining updates (None: ``batch_size``, as in the paper). Larger minibatches
+    clone the demonstrator in fewer sequential updates (``benchmarks/learning_cpu.md``)."""
     buffer_size: int = 300_000
     """Replay capacity (transitions) per run."""
     num_envs: int = 1
@@ -65,6 +68,7 @@ class LearnerConfig:
             (0 <= self.gamma < 1, "gamma must lie in [0, 1)"),
             (0 < self.tau <= 1, "tau must lie in (0, 1]"),
             (self.batch_size >= 1, "batch_size must be at least 1"),
+            (self.pretrain_batch_size is None or self.pretrain_batch_size >= 1, "pretrain_batch_size must be at least 1"),
             (self.buffer_size >= self.batch_size, "buffer_size must be at least batch_size"),
             (self.num_envs >= 1, "num_envs must be at least 1"),
             (self.updates_per_iteration >= 0, "updates_per_iteration must be >= 0"),
@@ -245,10 +249,10 @@ class Learner:
                    "loss/qfilter_kept": kept}
         return ga, gc, metrics
 
-    def sample(self, source: rb.BufferState, bc_source: rb.BufferState | None, key):
-        """Every agent's own minibatch (leaves (n, M, ...)), scaled; and a demonstration one if ``bc_source``."""
+    def sample(self, source: rb.BufferState, bc_source: rb.BufferState | None, key, size: int | None = None):
+        """Every agent's own minibatch (leaves (n, size or M, ...)), scaled; and a demonstration one if ``bc_source``."""
         k_b, k_d = jax.random.split(key)
-        batch = self._scaled(rb.sample(source, k_b, (self.n, self.cfg.batch_size)))
+        batch = self._scaled(rb.sample(source, k_b, (self.n, size or self.cfg.batch_size)))
         bc_batch = None if bc_source is None else self._scaled(rb.sample(bc_source, k_d, (self.n, self.cfg.demo_batch)))
         return batch, bc_batch
 
@@ -291,7 +295,7 @@ class Learner:
 
         def body(ts, _):
             key, k = jax.random.split(ts.key)
-            nets, metrics = self.update(ts.nets, *self.sample(demos, None, k), w)
+            nets, metrics = self.update(ts.nets, *self.sample(demos, None, k, self.cfg.pretrain_batch_size), w)
             on = s.pretrain > 0
             return ts.replace(key=key, nets=self._select(on, nets, ts.nets),
                               pretrain_steps=ts.pretrain_steps + on.astype(jnp.int32)), metrics

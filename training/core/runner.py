@@ -233,13 +233,8 @@ class Program:
         from training.demos import ensure_demos
 
         p = self.cfg.protocol
-        d = ensure_demos(self.env, setting=p.demo_setting, episodes=p.demo_episodes, seed=p.demo_seed,
-                         path=p.demo_path)
-        return rb.from_arrays(rb.Transition(
-            obs=jnp.asarray(d.obs), action=jnp.asarray(d.action), reward=jnp.asarray(d.reward),
-            next_obs=jnp.asarray(d.next_obs), terminated=jnp.asarray(d.terminated),
-            truncated=jnp.asarray(d.truncated),
-        ))
+        return ensure_demos(self.env, setting=p.demo_setting, episodes=p.demo_episodes, seed=p.demo_seed,
+                            path=p.demo_path).buffer()
 
     # ------------------------------------------------------------------ logging
     def _rows(self, kind: str, ts, values: dict, extra: dict | None = None) -> list[dict]:
@@ -410,13 +405,15 @@ def estimate_buffer_bytes(learner: Learner) -> int:
 PRESETS: dict[str, tuple[Protocol, LearnerConfig]] = {
     "paper": (Protocol(), LearnerConfig()),
     # The CPU default: the paper's networks, losses and hyperparameters, a scaled-down schedule.
-    # 20,000 pretraining updates instead of 300,000; 16 envs per run with 4 updates per agent per
-    # iteration (one update per 4 transitions instead of one per transition); 4,000 episodes instead
-    # of 200,000; 1,000 evaluation episodes instead of 2,500; a 100,000-transition buffer.
+    # 20,000 pretraining updates on minibatches of 256 per agent instead of 300,000 on 32; 16 envs per
+    # run with 4 updates per agent per iteration (one update per 4 transitions instead of one per
+    # transition); 12,000 episodes instead of 200,000 (evaluated at 6,000 and 12,000); tau 0.005
+    # instead of 0.0004 (the targets must follow within 80,000 updates, not 20M); 1,000 evaluation
+    # episodes instead of 2,500; a 100,000-transition buffer.
     "cpu": (
-        Protocol(pretrain_steps=20_000, episodes=4_000, eval_points=(2_000, 4_000), eval_episodes=1_000,
+        Protocol(pretrain_steps=20_000, episodes=12_000, eval_points=(6_000, 12_000), eval_episodes=1_000,
                  chunk_pretrain=5_000, chunk_online=500),
-        LearnerConfig(num_envs=16, updates_per_iteration=4, buffer_size=100_000, tau=0.005),
+        LearnerConfig(num_envs=16, updates_per_iteration=4, buffer_size=100_000, tau=0.005, pretrain_batch_size=256),
     ),
     # Seconds, for tests and CI: proves the pipeline, learns nothing.
     "smoke": (

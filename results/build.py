@@ -1,0 +1,112 @@
+"""Rebuild every table and figure of ``results/`` from the raw numbers in ``results/raw/``.
+
+    python results/build.py
+
+Reads ``results/raw/<program>/metrics.jsonl`` (the evaluation rows every run writes, so a program
+stopped part-way still shows what it reached) and ``results/raw/apf.json``; writes
+``results/tables.md``, ``results/per_seed.csv`` and one figure per program, ``results/curves_<program>.png``
+(success on a fifth-root axis and reward on a symlog axis against training episodes, as the paper's).
+Means with 95% bootstrap intervals over seeds (``training.core.runner.bootstrap_ci``).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+
+from training.core.runner import bootstrap_ci  # noqa: E402
+from viz.plots import RunError, load_runs, plot  # noqa: E402
+
+METRICS = ("success_rate", "return", "flock_distance", "length", "force")
+
+# The paper's success rates (Tables II and III; midterm = 100,000 episodes, final = 200,000).
+PAPER = {
+    "pwd": (0.890, 0.912), "maddpg": (0.858, 0.876), "svl": (0.830, 0.872), "marlwd": (0.855, 0.903),
+    "pwd_no_bc": (0.882, 0.901), "pwd_no_rl": (0.841, 0.874), "pwd_no_overfitting": (0.867, 0.872),
+}
+NAMES = {"pwd": "PwD-MARL", "maddpg": "MADDPG", "svl": "SVL-MARL", "marlwd": "MARLwD", "pwd_no_bc": "PwD no BC",
+         "pwd_no_rl": "PwD no RL", "pwd_no_overfitting": "PwD no overfitting"}
+
+
+def eval_rows(program_dir: Path) -> list[dict]:
+    """The program's evaluation rows (none if it has not evaluated yet)."""
+    try:
+        return [r | {"program": program_dir.name} for r in load_runs([program_dir])]
+    except RunError as e:
+        if "no evaluation rows" in str(e) or "has no metrics.jsonl" in str(e):
+            return []
+        raise SystemExit(str(e)) from None
+
+
+def cell(values: list[float]) -> str:
+    lo, hi = bootstrap_ci(values)
+    return f"{np.mean(values):.3f} [{lo:.3f}, {hi:.3f}]"
+
+
+def summary(rows: list[dict]) -> dict[tuple[str, str], list[dict]]:
+    out: dict[tuple[str, str], list[dict]] = {}
+    for r in rows:
+        out.setdefault((r["algo"], r["point"]), []).append(r)
+    return out
+
+
+def table(rows: list[dict], points: list[str], paper: bool) -> list[str]:
+    head = "| method | point | seeds | " + " | ".join(METRICS) + (" | paper success (100k / 200k) |" if paper else " |")
+    lines = [head, "|" + " --- |" * (3 + len(METRICS) + int(paper))]
+    groups = summary(rows)
+    for algo in [a for a in NAMES if any(k[0] == a for k in groups)]:
+        for point in points:
+            rs = groups.get((algo, point))
+            if not rs:
+                continue
+            cells = [cell([r[f"eval/{m}"] for r in rs]) for m in METRICS]
+            extra = f" {PAPER[algo][0]:.3f} / {PAPER[algo][1]:.3f} |" if paper and algo in PAPER else (" |" if paper else "")
+            lines.append(f"| {NAMES[algo]} | {point} | {len(rs)} | " + " | ".join(cells) + " |" + extra)
+    return lines
+
+
+def main() -> int:
+    raw = HERE / "raw"
+    programs = sorted(p for p in raw.iterdir() if p.is_dir()) if raw.exists() else []
+    if not programs:
+        raise SystemExit(f"no raw numbers under {raw}: run results/study.py first.")
+    by_program = {p.name: eval_rows(p) for p in programs}
+    lines = ["# Tables (rebuilt by `python results/build.py` from results/raw/)", ""]
+    apf = raw / "apf.json"
+    if apf.exists():
+        a = json.loads(apf.read_text())
+        lines += ["## The APF demonstrator on the evaluation episodes", "",
+                  "| setting | episodes | " + " | ".join(METRICS) + " |", "|" + " --- |" * (2 + len(METRICS))]
+        for name, res in a["settings"].items():
+            lines.append(f"| APF {name} | {a['episodes']} | " + " | ".join(f"{res[m]:.3f}" for m in METRICS) + " |")
+        lines.append("")
+    for name, rows in by_program.items():
+        if not rows:
+            continue
+        points = list(dict.fromkeys(r["point"] for r in rows))
+        lines += [f"## Program `{name}`", "", *table(rows, points, paper=(name == "main")), ""]
+    (HERE / "tables.md").write_text("\n".join(lines) + "\n")
+    with open(HERE / "per_seed.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["program", "algo", "seed", "point", "episodes", *METRICS])
+        for name, rows in by_program.items():
+            for r in rows:
+                w.writerow([name, r["algo"], r["seed"], r["point"], r["episodes"], *(r[f"eval/{m}"] for m in METRICS)])
+    for name, rows in by_program.items():
+        curve_rows = [r for r in rows if r["point"] != "pretrain"]
+        if curve_rows:
+            fig = plot(curve_rows, title=f"program {name}")
+            fig.savefig(HERE / f"curves_{name}.png", dpi=120)
+    print(f"wrote {HERE / 'tables.md'}, {HERE / 'per_seed.csv'} and {len(by_program)} figure(s)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,126 @@
+"""Run, or pick up, the study behind ``results/``: every program of it, each a ``training.compare`` run.
+
+    python results/study.py --budget-seconds 500            # run or resume until the budget is spent
+    python results/study.py --list                          # what each program is and how far it got
+
+A program is several variants x seeds trained in ONE vmapped program (``training/core/runner.py``).
+Each has its run folder under ``results/runs/<name>/`` (git-ignored: it holds the checkpoints). A
+finished run (its ``results.md`` exists) is skipped; one that has a ``config.json`` resumes from its
+last checkpoint with ``--resume``; otherwise it starts. Every command stops itself and checkpoints
+when the budget runs out (``--stop-after-seconds``), so the study spans as many commands as it takes.
+After each program its raw numbers (``config.json``, ``metrics.jsonl``, ``eval.json``, ``results.md``)
+are copied to ``results/raw/<name>/``, from which ``results/build.py`` makes the tables and figures.
+
+MADDPG uses no demonstrations, so the demonstration programs (``worse``, ``fewer``) do not train it
+again: its rows there are the ``main`` program's runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+
+# The schedule every program shares: the CPU default's (``training/core/runner.py`` PRESETS["cpu"])
+# with the paper's 2,500 evaluation episodes. Not the paper's 300,000 pretraining updates and 200,000
+# episodes: see results/README.md for why and for what that changes.
+SCHEDULE = ["--preset", "cpu", "--protocol.eval-episodes", "2500", "--protocol.record-episodes", "0"]
+
+PROGRAMS: dict[str, list[str]] = {
+    "main": ["--variants", "pwd", "maddpg", "svl", "marlwd", "pwd_no_bc", "pwd_no_rl", "pwd_no_overfitting"],
+    "worse": ["--variants", "pwd", "svl", "marlwd", "--protocol.demo-setting", "worse"],
+    "fewer": ["--variants", "pwd", "svl", "marlwd", "--protocol.demo-episodes", "1500"],
+}
+
+RAW_FILES = ("config.json", "metrics.jsonl", "eval.json", "results.md")
+
+
+def state(run_dir: Path) -> str:
+    if (run_dir / "results.md").exists():
+        return "finished"
+    if (run_dir / "config.json").exists():
+        return "started"
+    return "not started"
+
+
+def command(name: str, run_dir: Path, seeds: int, seconds: float, extra: list[str]) -> list[str]:
+    base = [sys.executable, "-m", "training.compare", "--run-dir", str(run_dir), "--stop-after-seconds", f"{seconds:.0f}"]
+    if state(run_dir) == "started":
+        return base + ["--resume"]
+    schedule = SCHEDULE[2:] if "--preset" in extra else SCHEDULE  # a preset given after -- wins
+    return base + schedule + PROGRAMS[name] + ["--num-seeds", str(seeds)] + extra
+
+
+def copy_raw(name: str, run_dir: Path, raw_root: Path) -> None:
+    dest = raw_root / name
+    dest.mkdir(parents=True, exist_ok=True)
+    for f in RAW_FILES:
+        if (run_dir / f).exists():
+            shutil.copy2(run_dir / f, dest / f)
+
+
+def apf_row(raw_root: Path, episodes: int = 2500) -> None:
+    """The APF demonstrator's row: both settings on the runner's first evaluation episodes."""
+    import jax
+
+    import mjflock
+    from training import apf
+    from training.core.runner import Protocol
+
+    env = mjflock.make("flocking")
+    key = jax.random.fold_in(jax.random.PRNGKey(Protocol().eval_seed), 0)
+    settings = {name: apf.evaluate_apf(env, apf.preset(name), key, episodes) for name in ("standard", "worse")}
+    raw_root.mkdir(parents=True, exist_ok=True)
+    (raw_root / "apf.json").write_text(json.dumps({"episodes": episodes, "settings": settings}, indent=2) + "\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--programs", nargs="+", default=list(PROGRAMS), choices=list(PROGRAMS))
+    ap.add_argument("--seeds", type=int, default=10, help="seeds per variant (the paper: 3)")
+    ap.add_argument("--budget-seconds", type=float, default=540.0, help="wall time this command may use")
+    ap.add_argument("--runs-dir", type=Path, default=HERE / "runs", help="run folders (checkpoints)")
+    ap.add_argument("--raw-dir", type=Path, default=HERE / "raw", help="where the raw numbers are copied")
+    ap.add_argument("--list", action="store_true", help="print each program's state and command, run nothing")
+    ap.add_argument("extra", nargs="*", help="flags after -- go to every new program (e.g. -- --preset smoke)")
+    args = ap.parse_args(argv)
+    if args.seeds < 1 or args.budget_seconds <= 0:
+        ap.error("--seeds must be at least 1 and --budget-seconds positive.")
+    t0 = time.monotonic()
+    if not args.list and not (args.raw_dir / "apf.json").exists():
+        apf_row(args.raw_dir)
+    for name in args.programs:
+        run_dir = args.runs_dir / name
+        left = args.budget_seconds - (time.monotonic() - t0)
+        if args.list:
+            print(f"{name}: {state(run_dir)}: {shlex.join(command(name, run_dir, args.seeds, left, args.extra))}")
+            continue
+        if state(run_dir) == "finished":
+            copy_raw(name, run_dir, args.raw_dir)
+            continue
+        if left < 30:
+            print(f"budget spent; {name} and the programs after it are left for the next command")
+            return 0
+        cmd = command(name, run_dir, args.seeds, left, args.extra)
+        print(f"[study] {name} ({state(run_dir)}): {shlex.join(cmd)}", flush=True)
+        rc = subprocess.call(cmd, cwd=ROOT)
+        copy_raw(name, run_dir, args.raw_dir)
+        if rc != 0:
+            print(f"[study] {name} exited with {rc}; stopping", file=sys.stderr)
+            return rc
+        if state(run_dir) != "finished":
+            print(f"[study] {name} stopped at its time limit; run this script again to continue it")
+            return 0
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
