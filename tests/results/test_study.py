@@ -1,0 +1,80 @@
+"""results/study.py and results/build.py: program states, commands, and tables rebuilt from raw numbers."""
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _load(name):
+    spec = importlib.util.spec_from_file_location(f"results_{name}", ROOT / "results" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+study = _load("study")
+build = _load("build")
+
+
+def test_a_program_starts_resumes_then_counts_as_finished(tmp_path):
+    run = tmp_path / "main"
+    assert study.state(run) == "not started"
+    cmd = study.command("main", run, 5, 100, [])
+    assert cmd[1:3] == ["-m", "training.compare"] and "--resume" not in cmd
+    assert cmd[cmd.index("--num-seeds") + 1] == "5" and "pwd_no_overfitting" in cmd
+    run.mkdir()
+    (run / "config.json").write_text("{}")
+    assert study.state(run) == "started" and study.command("main", run, 5, 100, [])[-1] == "--resume"
+    (run / "results.md").write_text("done")
+    assert study.state(run) == "finished"
+
+
+def test_a_preset_after_the_separator_replaces_the_schedules():
+    cmd = study.command("fewer", Path("/nonexistent"), 2, 60, ["--preset", "smoke"])
+    assert cmd.count("--preset") == 1 and cmd[cmd.index("--preset") + 1] == "smoke"
+    assert cmd[cmd.index("--protocol.demo-episodes") + 1] == "1500"
+
+
+def _eval_row(algo, seed, point, episodes, success):
+    return {"kind": "eval", "algo": algo, "seed": seed, "point": point, "episodes": episodes,
+            "eval/success_rate": success, "eval/return": -1.0, "eval/flock_distance": 1.5, "eval/length": 40.0,
+            "eval/force": 18.0}
+
+
+def test_build_makes_tables_csv_and_figures_from_raw_rows(tmp_path, monkeypatch):
+    raw = tmp_path / "raw" / "main"
+    raw.mkdir(parents=True)
+    rows = [_eval_row(a, s, p, e, v) for a, base in (("pwd", 0.8), ("maddpg", 0.6)) for s in range(3)
+            for p, e, v in (("pretrain", 0, base - 0.4), ("episodes_6000", 6000, base - 0.1), ("final", 12000, base + 0.01 * s))]
+    (raw / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    (tmp_path / "raw" / "apf.json").write_text(json.dumps({"episodes": 10, "settings": {"standard": {
+        "success_rate": 0.8, "return": -2.0, "flock_distance": 1.1, "length": 38.0, "force": 13.0}}}))
+    monkeypatch.setattr(build, "HERE", tmp_path)
+    assert build.main() == 0
+    tables = (tmp_path / "tables.md").read_text()
+    assert "| PwD-MARL | final | 3 | 0.810 [" in tables and "0.890 / 0.912" in tables
+    assert "| APF standard | 10 | 0.800 |" in tables
+    lines = (tmp_path / "per_seed.csv").read_text().splitlines()
+    assert len(lines) == 1 + len(rows) and lines[0].startswith("program,algo,seed,point")
+    assert (tmp_path / "curves_main.png").stat().st_size > 1000
+
+
+def test_build_refuses_an_empty_raw_folder(tmp_path, monkeypatch):
+    monkeypatch.setattr(build, "HERE", tmp_path)
+    with pytest.raises(SystemExit, match="run results/study.py first"):
+        build.main()
+
+
+def test_build_names_a_corrupt_metrics_line(tmp_path, monkeypatch):
+    raw = tmp_path / "raw" / "main"
+    raw.mkdir(parents=True)
+    (raw / "metrics.jsonl").write_text('{"kind": "eval"\n')
+    monkeypatch.setattr(build, "HERE", tmp_path)
+    with pytest.raises(SystemExit, match="line 1"):
+        build.main()
+
