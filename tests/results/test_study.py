@@ -2,7 +2,6 @@
 
 import importlib.util
 import json
-import sys
 from pathlib import Path
 
 import pytest
@@ -49,8 +48,10 @@ def _eval_row(algo, seed, point, episodes, success):
 def test_build_makes_tables_csv_and_figures_from_raw_rows(tmp_path, monkeypatch):
     raw = tmp_path / "raw" / "main"
     raw.mkdir(parents=True)
+    points = lambda base, s: (("pretrain", 0, base - 0.4), ("episodes_6000", 6000, base - 0.1),  # noqa: E731
+                              ("final", 12000, base + 0.01 * s))
     rows = [_eval_row(a, s, p, e, v) for a, base in (("pwd", 0.8), ("maddpg", 0.6)) for s in range(3)
-            for p, e, v in (("pretrain", 0, base - 0.4), ("episodes_6000", 6000, base - 0.1), ("final", 12000, base + 0.01 * s))]
+            for p, e, v in points(base, s)]
     (raw / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
     (tmp_path / "raw" / "apf.json").write_text(json.dumps({"episodes": 10, "settings": {"standard": {
         "success_rate": 0.8, "return": -2.0, "flock_distance": 1.1, "length": 38.0, "force": 13.0}}}))
