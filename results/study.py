@@ -29,10 +29,10 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 
-# The schedule every program shares: the CPU default's (``training/core/runner.py`` PRESETS["cpu"])
-# with the paper's 2,500 evaluation episodes. Not the paper's 300,000 pretraining updates and 200,000
-# episodes: see results/README.md for why and for what that changes.
-SCHEDULE = ["--preset", "cpu", "--protocol.eval-episodes", "2500", "--protocol.record-episodes", "0"]
+# What every program shares beyond its preset (--preset: ``paper`` by default, the paper's protocol;
+# ``cpu`` is the CPU default's scaled schedule): the paper's 2,500 evaluation episodes, and no .rrd on
+# the GPU machine (rerun-sdk is not there; make it afterwards with ``python -m viz.replay``).
+SCHEDULE = ["--protocol.eval-episodes", "2500", "--protocol.record-episodes", "0"]
 
 PROGRAMS: dict[str, list[str]] = {
     "main": ["--variants", "pwd", "maddpg", "svl", "marlwd", "pwd_no_bc", "pwd_no_rl", "pwd_no_overfitting"],
@@ -51,11 +51,11 @@ def state(run_dir: Path) -> str:
     return "not started"
 
 
-def command(name: str, run_dir: Path, seeds: int, seconds: float, extra: list[str]) -> list[str]:
+def command(name: str, run_dir: Path, seeds: int, seconds: float, extra: list[str], preset: str = "paper") -> list[str]:
     base = [sys.executable, "-m", "training.compare", "--run-dir", str(run_dir), "--stop-after-seconds", f"{seconds:.0f}"]
     if state(run_dir) == "started":
         return base + ["--resume"]
-    schedule = SCHEDULE[2:] if "--preset" in extra else SCHEDULE  # a preset given after -- wins
+    schedule = SCHEDULE if "--preset" in extra else ["--preset", preset, *SCHEDULE]  # a preset after -- wins
     return base + schedule + PROGRAMS[name] + ["--num-seeds", str(seeds)] + extra
 
 
@@ -85,6 +85,8 @@ def apf_row(raw_root: Path, episodes: int = 2500) -> None:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--programs", nargs="+", default=list(PROGRAMS), choices=list(PROGRAMS))
+    ap.add_argument("--preset", default="paper", choices=["paper", "cpu", "smoke"],
+                    help="the schedule of new programs: paper (the paper's protocol) or cpu (the CPU default's)")
     ap.add_argument("--seeds", type=int, default=10, help="seeds per variant (the paper: 3)")
     ap.add_argument("--budget-seconds", type=float, default=540.0, help="wall time this command may use")
     ap.add_argument("--runs-dir", type=Path, default=HERE / "runs", help="run folders (checkpoints)")
@@ -100,8 +102,9 @@ def main(argv: list[str] | None = None) -> int:
     for name in args.programs:
         run_dir = args.runs_dir / name
         left = args.budget_seconds - (time.monotonic() - t0)
+        cmd = command(name, run_dir, args.seeds, left, args.extra, args.preset)
         if args.list:
-            print(f"{name}: {state(run_dir)}: {shlex.join(command(name, run_dir, args.seeds, left, args.extra))}")
+            print(f"{name}: {state(run_dir)}: {shlex.join(cmd)}")
             continue
         if state(run_dir) == "finished":
             copy_raw(name, run_dir, args.raw_dir)
@@ -109,7 +112,6 @@ def main(argv: list[str] | None = None) -> int:
         if left < 30:
             print(f"budget spent; {name} and the programs after it are left for the next command")
             return 0
-        cmd = command(name, run_dir, args.seeds, left, args.extra)
         print(f"[study] {name} ({state(run_dir)}): {shlex.join(cmd)}", flush=True)
         rc = subprocess.call(cmd, cwd=ROOT)
         copy_raw(name, run_dir, args.raw_dir)
