@@ -165,9 +165,13 @@ class Learner:
         )
 
     # ---------------------------------------------------------------- networks
+    def force(self, actor_params, obs):
+        """Deterministic joint forces (..., n, 2) from raw joint observations (..., n, obs)."""
+        return self._act_scaled(actor_params, obs * self.obs_scale)
+
     def act(self, actor_params, obs):
         """Deterministic joint action (..., n, 2) from raw joint observations (..., n, obs)."""
-        return action_from_force(self._act_scaled(actor_params, obs * self.obs_scale))
+        return action_from_force(self.force(actor_params, obs))
 
     def _act_scaled(self, actor_params, obs):
         """Joint forces (..., n, 2) from scaled joint observations: what the losses and critics use."""
@@ -325,7 +329,7 @@ class Learner:
             obs = ts.env_state.obs
             std = self.noise_std(ts.episodes, total_episodes)
             # Gaussian exploration noise on the force, then back onto the unit disk and into the env's action.
-            force = self._act_scaled(ts.nets.actor, obs * self.obs_scale)
+            force = self.force(ts.nets.actor, obs)
             force = force + std * jax.random.normal(k_noise, force.shape)
             action = action_from_force(force)
             env_state, out = env.step_autoreset_batch(k_env, ts.env_state, action, self.params)
