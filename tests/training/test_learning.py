@@ -12,13 +12,13 @@ PRETRAIN_UPDATES = 20_000
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="target not met: PwD-MARL's pretraining reaches about 0.41 here (the CPU "
-                   "default's pretrain row, benchmarks/learning_cpu.md); behaviour cloning alone plateaus near 0.55-0.6")
 def test_pretraining_on_standard_demonstrations_reaches_0_6_success():
     """PwD-MARL's pretraining alone (actor and critic, the paper's losses) on 3,000 standard APF
     episodes: the cloned policy succeeds in at least 60% of 1,000 fresh noise-free episodes.
 
     The CPU default's pretraining (minibatch 256 per agent; the paper's is 32 for 300,000 updates).
+    It reached 0.41 while the other agents' positions were scaled by half the map; scaled by one agent
+    diameter (``training/core/learner.py``) it passes (``benchmarks/learning_cpu.md``).
     """
     env = mjflock.make("flocking")
     demos = generate_demos(env, "standard", 3000, seed=0, verbose=False)

@@ -13,6 +13,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 from flax import struct
 
@@ -151,14 +152,23 @@ class Learner:
         self.opt = optax.adam(config.lr)
         self.beta_form = 1 if config.beta_form == "td3bc" else 0
         o, n = env.obs_size, env.num_agents
-        # Fixed input scaling (ours; the paper is silent): positions by half the map, rangefinders by
-        # their range, velocities by the speed cap, so every network input is O(1) and tanh units do
-        # not saturate on raw distances of up to 36. Buffers keep raw observations.
+        # Fixed input scaling (ours; the paper is silent), each group by the length it matters at: the
+        # target's relative position by half the map, the rangefinders by their range, velocities by
+        # the speed cap, and, for the actors, the other agents' relative positions by one agent
+        # diameter (contact is at 1 in these units, the APF's separation at about 4). Scaled by half
+        # the map, as the target is, those gaps reached the actor as inputs of about 0.02, and cloning
+        # the APF collided agent with agent in about 40% of episodes (the APF: 2%): PwD's pretraining
+        # reached 0.41 success, 0.73 with the diameter. The critics, which see every agent's
+        # observation, keep half the map for the other agents (``critic_ratio``): with the diameter
+        # there too, the CPU default's online phase ended at 0.75 instead of 0.85 (one seed each;
+        # ``benchmarks/learning_cpu.md``, ``benchmarks/bc_ceiling.py``). Buffers keep raw observations.
         half = env.arena.map_size / 2
+        diameter = 2.0 * float(np.mean(env.arena.agent_radius))
         self.obs_scale = jnp.concatenate([
-            jnp.full((2 * n,), 1.0 / half), jnp.full((env.num_rays,), 1.0 / env.arena.ray_range),
-            jnp.full((2,), 1.0 / float(self.params.speed_max)),
+            jnp.full((2,), 1.0 / half), jnp.full((2 * (n - 1),), 1.0 / diameter),
+            jnp.full((env.num_rays,), 1.0 / env.arena.ray_range), jnp.full((2,), 1.0 / float(self.params.speed_max)),
         ])
+        self.critic_ratio = jnp.ones((o,)).at[2:2 * n].set(diameter / half)
         self.example = rb.Transition(
             obs=jnp.zeros((n, o)), action=jnp.zeros((n, 2)), reward=jnp.zeros((n,)),
             next_obs=jnp.zeros((n, o)), terminated=jnp.zeros((), bool), truncated=jnp.zeros((), bool),
@@ -177,6 +187,10 @@ class Learner:
         """Joint forces (..., n, 2) from scaled joint observations: what the losses and critics use."""
         a = jax.vmap(self.actor.apply)(actor_params, jnp.moveaxis(obs, -2, 0))
         return jnp.moveaxis(a, 0, -2)
+
+    def _q(self, critic_params, obs, action):
+        """Q_i from actor-scaled joint observations (the critic rescales the other agents' positions)."""
+        return self.critic.apply(critic_params, obs * self.critic_ratio, action)
 
     def _scaled(self, batch: rb.Transition) -> rb.Transition:
         """A sampled batch as the networks see it: scaled observations, actions as forces."""
@@ -215,30 +229,30 @@ class Learner:
         c = self.cfg
 
         def target(b):
-            q_next = self.critic.apply(target_critic_i, b.next_obs, self._act_scaled(target_actor, b.next_obs))
+            q_next = self._q(target_critic_i, b.next_obs, self._act_scaled(target_actor, b.next_obs))
             return losses.td_target(b.reward[:, i], b.terminated, q_next, c.gamma)
 
         y = target(batch)
         bc_y = None if bc_batch is None else target(bc_batch)
 
         def critic_loss(p):
-            td = losses.critic_td_loss(self.critic.apply(p, batch.obs, batch.action), y)
+            td = losses.critic_td_loss(self._q(p, batch.obs, batch.action), y)
             total = w.critic * td + w.l2 * c.alpha_critic * losses.l2_norm(p)
             if bc_batch is not None:
-                total = total + w.demo * losses.critic_td_loss(self.critic.apply(p, bc_batch.obs, bc_batch.action), bc_y)
+                total = total + w.demo * losses.critic_td_loss(self._q(p, bc_batch.obs, bc_batch.action), bc_y)
             return total, td
 
         def actor_loss(p):
             a_i = self.actor.apply(p, batch.obs[:, i])
-            q_pi = self.critic.apply(critic_i, batch.obs, batch.action.at[:, i].set(a_i))
+            q_pi = self._q(critic_i, batch.obs, batch.action.at[:, i].set(a_i))
             w_rl, w_bc = losses.bc_scale(q_pi, c.alpha_actor, self.beta_form)
             if bc_batch is None:
                 bc_a, keep = a_i, jnp.ones_like(q_pi)
                 bc_target = batch.action[:, i]
             else:
                 bc_a = self.actor.apply(p, bc_batch.obs[:, i])
-                q_demo = self.critic.apply(critic_i, bc_batch.obs, bc_batch.action)
-                q_bc_pi = self.critic.apply(critic_i, bc_batch.obs, bc_batch.action.at[:, i].set(bc_a))
+                q_demo = self._q(critic_i, bc_batch.obs, bc_batch.action)
+                q_bc_pi = self._q(critic_i, bc_batch.obs, bc_batch.action.at[:, i].set(bc_a))
                 keep = jnp.where(w.qfilter > 0, losses.q_filter(q_demo, q_bc_pi), 1.0)
                 bc_target = bc_batch.action[:, i]
             # Distance between forces (ours): the actor outputs forces and batches hold them (the
