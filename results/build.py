@@ -4,8 +4,12 @@
 
 Reads ``results/raw/<program>/metrics.jsonl`` (the evaluation rows every run writes, so a program
 stopped part-way still shows what it reached) and ``results/raw/apf.json``; writes
-``results/tables.md``, ``results/per_seed.csv`` and one figure per program, ``results/curves_<program>.png``
-(success on a fifth-root axis and reward on a symlog axis against training episodes, as the paper's).
+``results/tables.md``, ``results/per_seed.csv`` and two figures per program: ``results/curves_<program>.png``,
+the training curves (success and return of the exploring episodes against training episodes, each seed
+averaged over 40 equal spans of episodes, then over seeds; success on a fifth-root axis and reward on a
+symlog axis, as the paper's Fig. 3-6), and ``results/eval_<program>.png``, the noise-free evaluations at
+the protocol's points (after pretraining, midterm, final). The demonstration programs borrow MADDPG's
+curves from ``main`` (MADDPG uses no demonstrations, so it is not trained again).
 Means with 95% bootstrap intervals over seeds (``training.core.runner.bootstrap_ci``).
 """
 
@@ -24,6 +28,8 @@ sys.path.insert(0, str(HERE.parent))
 from training.core.runner import bootstrap_ci  # noqa: E402
 from viz.plots import RunError, load_runs, plot  # noqa: E402
 
+BINS = 40
+
 METRICS = ("success_rate", "return", "flock_distance", "length", "force")
 
 # The paper's success rates (Tables II and III; midterm = 100,000 episodes, final = 200,000).
@@ -35,14 +41,39 @@ NAMES = {"pwd": "PwD-MARL", "maddpg": "MADDPG", "svl": "SVL-MARL", "marlwd": "MA
          "pwd_no_rl": "PwD no RL", "pwd_no_overfitting": "PwD no overfitting"}
 
 
-def eval_rows(program_dir: Path) -> list[dict]:
-    """The program's evaluation rows (none if it has not evaluated yet)."""
+def eval_rows(program_dir: Path, kind: str = "eval") -> list[dict]:
+    """The program's evaluation (or online training) rows; none if it has not written any yet."""
     try:
-        return [r | {"program": program_dir.name} for r in load_runs([program_dir])]
+        return [r | {"program": program_dir.name} for r in load_runs([program_dir], kind)]
     except RunError as e:
-        if "no evaluation rows" in str(e) or "has no metrics.jsonl" in str(e):
+        if "no evaluation rows" in str(e) or "no training rows" in str(e) or "has no metrics.jsonl" in str(e):
             return []
         raise SystemExit(str(e)) from None
+
+
+def online_rows(program_dir: Path) -> list[dict]:
+    """The program's online training rows, each run's up to the chunk in which it reached its episodes.
+
+    Before the runner's fix (session 3) a run that had finished kept writing rows, with zeros for its
+    episode statistics, while the program's slower runs finished: those rows are not training and are
+    left out here (the raw files stay as they were written).
+    """
+    rows = eval_rows(program_dir, "train")
+    config = program_dir / "config.json"
+    if not rows or not config.is_file():
+        return rows
+    target = json.loads(config.read_text()).get("protocol", {}).get("episodes")
+    if target is None:
+        return rows
+    kept, finished = [], set()
+    for r in rows:
+        run = (r["algo"], r["seed"])
+        if run in finished:
+            continue
+        kept.append(r)
+        if r["episodes"] >= target:
+            finished.add(run)
+    return kept
 
 
 def cell(values: list[float]) -> str:
@@ -99,12 +130,21 @@ def main() -> int:
         for name, rows in by_program.items():
             for r in rows:
                 w.writerow([name, r["algo"], r["seed"], r["point"], r["episodes"], *(r[f"eval/{m}"] for m in METRICS)])
+    figures = 0
+    main_train = online_rows(raw / "main") if (raw / "main").is_dir() else []
     for name, rows in by_program.items():
-        curve_rows = [r for r in rows if r["point"] != "pretrain"]
-        if curve_rows:
-            fig = plot(curve_rows, title=f"program {name}")
-            fig.savefig(HERE / f"curves_{name}.png", dpi=120)
-    print(f"wrote {HERE / 'tables.md'}, {HERE / 'per_seed.csv'} and {len(by_program)} figure(s)")
+        train = online_rows(raw / name)
+        if train and name != "main":
+            train += [r for r in main_train if r["algo"] == "maddpg"]
+        for fig_name, fig_rows, kw in (
+                (f"curves_{name}.png", train, dict(metrics=("charts/success_rate", "charts/episode_return"), bins=BINS,
+                                                   title=f"program {name}: training (exploring) episodes")),
+                (f"eval_{name}.png", rows, dict(title=f"program {name}: noise-free evaluations"))):
+            if fig_rows:
+                fig = plot(fig_rows, **kw)
+                fig.savefig(HERE / fig_name, dpi=120)
+                figures += 1
+    print(f"wrote {HERE / 'tables.md'}, {HERE / 'per_seed.csv'} and {figures} figure(s)")
     return 0
 
 

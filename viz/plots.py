@@ -3,12 +3,21 @@
     python -m viz.plots runs/A runs/B ... --out fig.png
 
 A run folder is what training writes: ``config.json`` (with the ``"algo"`` name) and ``metrics.jsonl``,
-one JSON object per line. Rows with ``"kind": "eval"`` are plotted: ``"episodes"`` (training episodes
-so far) on x, and ``"eval/success_rate"`` (fifth-root y axis) and ``"eval/return"`` (symlog y axis),
-or any ``eval/...`` metrics asked for. Rows are grouped by ``"algo"`` (a row without one takes the
-folder's ``config.json`` algo); every (folder, ``"seed"``) pair is one seed. Each curve is the mean
-over seeds at each evaluation point, shaded by a 95% t-interval of that mean (Student's t with k-1
-degrees of freedom for k seeds; no shading where only one seed was evaluated).
+one JSON object per line. Rows with ``"kind": "eval"`` are plotted by default: ``"episodes"``
+(training episodes so far) on x, and ``"eval/success_rate"`` (fifth-root y axis) and ``"eval/return"``
+(symlog y axis), or any ``eval/...`` metrics asked for. Rows are grouped by ``"algo"`` (a row without
+one takes the folder's ``config.json`` algo); every (folder, ``"seed"``) pair is one seed. Each curve
+is the mean over seeds at each evaluation point, shaded by a 95% t-interval of that mean (Student's t
+with k-1 degrees of freedom for k seeds; no shading where only one seed was evaluated). Evaluation
+rows that name their ``"point"`` (``"pretrain"``, ``"episodes_6000"``, ...) are grouped by it and
+placed at the seeds' mean episode count: runs with several envs reach a point a few episodes apart.
+
+Training curves (the paper's figures plot success during training)::
+
+    python -m viz.plots runs/A --kind train --bins 40 --metrics charts/success_rate charts/episode_return
+
+plot the ``"kind": "train"`` rows of the online phase, each seed averaged within ``--bins`` equal
+spans of training episodes first, then across seeds.
 """
 
 from __future__ import annotations
@@ -17,7 +26,7 @@ import dataclasses
 import json
 from collections import defaultdict
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import matplotlib
 
@@ -29,7 +38,8 @@ from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.ticker import FuncFormatter  # noqa: E402
 from scipy import stats  # noqa: E402
 
-SCALES = {"eval/success_rate": "fifth-root", "eval/return": "symlog"}
+SCALES = {"eval/success_rate": "fifth-root", "eval/return": "symlog", "charts/success_rate": "fifth-root",
+          "charts/episode_return": "symlog"}
 """y-axis scale of each metric (the paper's); other metrics are plotted on a linear axis."""
 
 _FIFTH_ROOT_TICKS = [0, 0.001, 0.01, 0.05, 0.2, 0.4, 0.6, 0.8, 1.0]
@@ -46,18 +56,26 @@ class Args:
     out: Path = Path("learning_curves.png")
     """PNG file to write."""
     metrics: tuple[str, ...] = ("eval/success_rate", "eval/return")
-    """Evaluation metrics to plot, one panel each."""
+    """Metrics to plot, one panel each."""
+    kind: Literal["eval", "train"] = "eval"
+    """Which rows: evaluations, or the training rows of the online phase (then give charts/... metrics)."""
+    bins: int | None = None
+    """Average each seed's rows within this many equal spans of training episodes (for --kind train)."""
     title: str = ""
     """Figure title (none if empty)."""
     dpi: int = 100
 
 
-def load_runs(runs) -> list[dict]:
-    """Every evaluation row of the run folders, each with ``"algo"`` and ``"run"`` (its folder) set.
+def load_runs(runs, kind: str = "eval") -> list[dict]:
+    """Every ``kind`` row of the run folders, each with ``"algo"`` and ``"run"`` (its folder) set.
 
-    Raises :class:`RunError` for a folder without ``metrics.jsonl``, a line that is not JSON, or an
-    evaluation row without an algorithm, seed or episode count.
+    ``kind`` is ``"eval"`` (evaluations) or ``"train"`` (training rows of the online phase; pretraining
+    rows are left out). Raises :class:`RunError` for a folder without ``metrics.jsonl``, a line that is
+    not JSON, or a row without an algorithm, seed or episode count.
     """
+    if kind not in ("eval", "train"):
+        raise RunError(f"kind must be 'eval' or 'train', not {kind!r}.")
+    what = "evaluation" if kind == "eval" else "training"
     rows = []
     for run in map(Path, runs):
         metrics = run / "metrics.jsonl"
@@ -73,17 +91,17 @@ def load_runs(runs) -> list[dict]:
                 row = json.loads(line)
             except json.JSONDecodeError:
                 raise RunError(f"{metrics}, line {number}, is not JSON; each line must be one JSON object.") from None
-            if row.get("kind") != "eval":
+            if row.get("kind") != kind or (kind == "train" and row.get("phase", "online") != "online"):
                 continue
             row.setdefault("algo", default_algo)
             missing = [k for k in ("algo", "seed", "episodes") if row.get(k) is None]
             if missing:
-                raise RunError(f"{metrics}, line {number}: evaluation row without {', '.join(missing)}; "
-                               "training writes algo, seed and episodes in every eval row.")
+                raise RunError(f"{metrics}, line {number}: {what} row without {', '.join(missing)}; "
+                               f"training writes algo, seed and episodes in every {kind} row.")
             rows.append(dict(row, run=str(run)))
     if not rows:
-        raise RunError(f"no evaluation rows (\"kind\": \"eval\") in {', '.join(map(str, runs))}; "
-                       "has training evaluated yet?")
+        hint = "has training evaluated yet?" if kind == "eval" else "has the online phase started yet?"
+        raise RunError(f"no {what} rows (\"kind\": \"{kind}\") in {', '.join(map(str, runs))}; {hint}")
     return rows
 
 
@@ -97,15 +115,39 @@ def t_interval(values: np.ndarray, level: float = 0.95) -> tuple[float, float, f
     return mean, mean - half, mean + half
 
 
-def curves(rows: list[dict], metric: str) -> dict[str, np.ndarray]:
-    """Per algorithm, an array (P, 5) of episodes, mean, interval low, interval high, number of seeds."""
-    by_algo: dict[str, dict[int, list[float]]] = defaultdict(lambda: defaultdict(list))
-    for row in rows:
-        if metric in row and row[metric] is not None:
-            by_algo[row["algo"]][int(row["episodes"])].append(float(row[metric]))
-    out = {}
-    for algo, points in sorted(by_algo.items()):
-        out[algo] = np.array([(x, *t_interval(v), len(v)) for x, v in sorted(points.items())])
+def curves(rows: list[dict], metric: str, bins: int | None = None) -> dict[str, np.ndarray]:
+    """Per algorithm, an array (P, 5) of episodes, mean, interval low, interval high, number of seeds.
+
+    Without ``bins``, a point is an evaluation point: rows that name their ``"point"`` are grouped by
+    it (at the mean of their episode counts), others by their episode count. With ``bins``, the
+    episodes from 0 to the largest are cut into that many equal spans; each seed's rows in a span are
+    averaged first, and a point (at the span's middle) is the mean over seeds.
+    """
+    if bins is not None and int(bins) < 1:
+        raise RunError(f"bins must be a positive number, not {bins}.")
+    rows = [r for r in rows if metric in r and r[metric] is not None]
+    out: dict[str, np.ndarray] = {}
+    if not rows:
+        return out
+    if bins is not None:
+        top = max(float(r["episodes"]) for r in rows) or 1.0
+        width = top / int(bins)
+        by: dict[str, dict[int, dict[tuple, list[float]]]] = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
+        for r in rows:
+            b = min(int(float(r["episodes"]) / width), int(bins) - 1)
+            by[r["algo"]][b][(r.get("run"), r["seed"])].append(float(r[metric]))
+        for algo, spans in sorted(by.items()):
+            out[algo] = np.array([((b + 0.5) * width, *t_interval([np.mean(v) for v in seeds.values()]), len(seeds))
+                                  for b, seeds in sorted(spans.items())])
+        return out
+    groups: dict[str, dict[object, tuple[list[float], list[float]]]] = defaultdict(dict)
+    for r in rows:
+        key = r.get("point", int(r["episodes"]))
+        xs, vs = groups[r["algo"]].setdefault(key, ([], []))
+        xs.append(float(r["episodes"]))
+        vs.append(float(r[metric]))
+    for algo, points in sorted(groups.items()):
+        out[algo] = np.array(sorted((np.mean(xs), *t_interval(vs), len(vs)) for xs, vs in points.values()))
     return out
 
 
@@ -116,15 +158,17 @@ def _fifth_root(ax):
     ax.set_ylim(0, 1)
 
 
-def plot(rows: list[dict], metrics=("eval/success_rate", "eval/return"), title: str = "") -> Figure:
-    """One panel per metric, one curve per algorithm (mean over seeds, shaded 95% t-interval)."""
+def plot(rows: list[dict], metrics=("eval/success_rate", "eval/return"), title: str = "",
+         bins: int | None = None) -> Figure:
+    """One panel per metric, one curve per algorithm (mean over seeds, shaded 95% t-interval); see :func:`curves`."""
     fig, axes = plt.subplots(1, len(metrics), figsize=(5 * len(metrics), 4), squeeze=False)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     algos = sorted({row["algo"] for row in rows})
     for ax, metric in zip(axes[0], metrics, strict=True):
-        data = curves(rows, metric)
+        data = curves(rows, metric, bins)
         if not data:
-            raise RunError(f"no evaluation row holds '{metric}'; pick metrics the runs logged (e.g. eval/success_rate).")
+            raise RunError(f"no row holds '{metric}'; pick metrics the runs logged (e.g. eval/success_rate, or "
+                           "charts/success_rate with --kind train).")
         scale = SCALES.get(metric, "linear")
         for algo, c in data.items():
             color = colors[algos.index(algo) % len(colors)]
@@ -154,7 +198,7 @@ def main(args: Args) -> Path:
     """Write the figure for ``args`` and return its path."""
     if not args.runs:
         raise RunError("give at least one run folder: python -m viz.plots runs/A [runs/B ...] --out fig.png.")
-    fig = plot(load_runs(args.runs), args.metrics, args.title)
+    fig = plot(load_runs(args.runs, args.kind), args.metrics, args.title, args.bins)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out, dpi=args.dpi)
     plt.close(fig)

@@ -52,7 +52,10 @@ def test_build_makes_tables_csv_and_figures_from_raw_rows(tmp_path, monkeypatch)
                               ("final", 12000, base + 0.01 * s))
     rows = [_eval_row(a, s, p, e, v) for a, base in (("pwd", 0.8), ("maddpg", 0.6)) for s in range(3)
             for p, e, v in points(base, s)]
-    (raw / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    train = [{"kind": "train", "algo": a, "seed": s, "episodes": e, "phase": "online", "charts/success_rate": v,
+              "charts/episode_return": -v}
+             for a in ("pwd", "maddpg") for s in range(3) for e, v in ((100, 0.2), (9000, 0.7))]
+    (raw / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows + train) + "\n")
     (tmp_path / "raw" / "apf.json").write_text(json.dumps({"episodes": 10, "settings": {"standard": {
         "success_rate": 0.8, "return": -2.0, "flock_distance": 1.1, "length": 38.0, "force": 13.0}}}))
     monkeypatch.setattr(build, "HERE", tmp_path)
@@ -62,7 +65,7 @@ def test_build_makes_tables_csv_and_figures_from_raw_rows(tmp_path, monkeypatch)
     assert "| APF standard | 10 | 0.800 |" in tables
     lines = (tmp_path / "per_seed.csv").read_text().splitlines()
     assert len(lines) == 1 + len(rows) and lines[0].startswith("program,algo,seed,point")
-    assert (tmp_path / "curves_main.png").stat().st_size > 1000
+    assert (tmp_path / "curves_main.png").stat().st_size > 1000 and (tmp_path / "eval_main.png").stat().st_size > 1000
 
 
 def test_build_refuses_an_empty_raw_folder(tmp_path, monkeypatch):

@@ -44,6 +44,21 @@ def test_every_method_runs_and_evaluates(program, uninterrupted):
     assert (run_dir / "results.md").read_text().count("| final |") == len(VARIANTS)
 
 
+def test_online_rows_stop_when_a_run_is_done_and_never_report_zero_for_no_episodes(program, uninterrupted):
+    # The runs of a program finish at different chunks; one that is done writes no more rows, and a
+    # chunk in which a run ended no episode has null episode statistics, not 0.
+    _, run_dir = uninterrupted
+    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    target = program.cfg.protocol.episodes
+    for v in VARIANTS:
+        online = [r for r in rows if r["kind"] == "train" and r["phase"] == "online" and r["algo"] == v]
+        assert online and sum(r["episodes"] >= target for r in online) == 1 and online[-1]["episodes"] >= target
+        steps = [r["env_steps"] for r in online]
+        assert steps == sorted(set(steps))  # every row is a chunk that ran
+        for r in online:
+            assert r["charts/success_rate"] is None or 0.0 <= r["charts/success_rate"] <= 1.0
+
+
 def test_pretraining_changes_only_the_networks_it_should(program, uninterrupted):
     # Methods without pretraining keep their initial networks until the online phase.
     _, run_dir = uninterrupted

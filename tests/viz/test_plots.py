@@ -83,7 +83,39 @@ def test_bad_folders_are_refused(tmp_path, runs):
     bad = write_run(tmp_path / "bad", "pwd", [{"kind": "eval", "episodes": 0, "eval/success_rate": 0.1}])
     with pytest.raises(plots.RunError, match="without seed"):
         plots.load_runs([bad])
-    with pytest.raises(plots.RunError, match="no evaluation row holds 'eval/nope'"):
+    with pytest.raises(plots.RunError, match="no row holds 'eval/nope'"):
         plots.plot(plots.load_runs(runs), metrics=("eval/nope",))
+    with pytest.raises(plots.RunError, match="no training rows"):
+        plots.load_runs([bad], kind="train")
+    with pytest.raises(plots.RunError, match="bins must be a positive number"):
+        plots.curves(plots.load_runs(runs), "eval/success_rate", bins=0)
     with pytest.raises(plots.RunError, match="at least one run folder"):
         plots.main(plots.Args(runs=()))
+
+
+def test_named_points_group_seeds_that_reached_them_a_few_episodes_apart(tmp_path):
+    # With several envs per run, seeds reach an evaluation point at slightly different episode counts.
+    run = write_run(tmp_path / "pwd", "pwd", [
+        eval_row(0, 0, 0.5, -1.0, point="pretrain"), eval_row(1, 0, 0.7, -1.0, point="pretrain"),
+        eval_row(0, 6003, 0.8, -0.5, point="episodes_6000"), eval_row(1, 6017, 0.6, -0.5, point="episodes_6000"),
+    ])
+    c = plots.curves(plots.load_runs([run]), "eval/success_rate")["pwd"]
+    np.testing.assert_allclose(c[:, [0, 1, 4]], [[0, 0.6, 2], [6010, 0.7, 2]])
+
+
+def test_training_rows_binned_per_seed_then_across_seeds(tmp_path):
+    def train_row(seed, episodes, success, phase="online"):
+        return {"kind": "train", "seed": seed, "episodes": episodes, "charts/success_rate": success, "phase": phase}
+
+    run = write_run(tmp_path / "pwd", "pwd", [
+        train_row(0, 0, 0.9, phase="pretrain"),  # left out: not the online phase
+        train_row(0, 10, 0.0), train_row(0, 40, 0.2), train_row(1, 30, 0.4),  # first span [0, 50)
+        train_row(0, 60, 0.6), train_row(1, 100, 1.0),  # second span [50, 100]
+    ])
+    rows = plots.load_runs([run], kind="train")
+    assert len(rows) == 5
+    c = plots.curves(rows, "charts/success_rate", bins=2)["pwd"]
+    # span 1: seed 0 averages 0.0 and 0.2 to 0.1, seed 1 is 0.4 -> 0.25; span 2: (0.6 + 1.0) / 2
+    np.testing.assert_allclose(c[:, [0, 1, 4]], [[25, 0.25, 2], [75, 0.8, 2]])
+    fig = plots.plot(rows, metrics=("charts/success_rate",), bins=2)
+    assert len(fig.axes[0].lines) == 1

@@ -148,6 +148,11 @@ def config_from_json(d: dict) -> RunConfig:
     return RunConfig(**rest, protocol=p, learner=lc)
 
 
+def _number(value) -> float | None:
+    value = float(value)
+    return value if np.isfinite(value) else None
+
+
 def bootstrap_ci(values, num: int = 10_000, seed: int = 0) -> tuple[float, float]:
     """95% percentile bootstrap interval of the mean over seeds (one value: the value itself)."""
     v = np.asarray(values, np.float64)
@@ -238,13 +243,14 @@ class Program:
 
     # ------------------------------------------------------------------ logging
     def _rows(self, kind: str, ts, values: dict, extra: dict | None = None) -> list[dict]:
+        """One metrics row per run (NaN values become null: JSON has no NaN)."""
         rows = []
         host = jax.device_get({"episodes": ts.episodes, "env_steps": ts.env_steps, "updates": ts.nets.updates,
                                "pretrain_steps": ts.pretrain_steps})
         vals = jax.device_get(values)
         for r, (variant, seed) in enumerate(self.runs):
             row = {"kind": kind, "algo": variant, "seed": seed} | {k: int(v[r]) for k, v in host.items()}
-            row |= {k: float(np.asarray(v)[r]) for k, v in vals.items()}
+            row |= {k: _number(np.asarray(v)[r]) for k, v in vals.items()}
             rows.append(row | (extra or {}))
         return rows
 
@@ -324,11 +330,16 @@ class Program:
                 ts, met = self._online(ts, online_demos, p.chunk_online, p.episodes)
                 new = np.asarray(jax.device_get(ts.episodes))
                 bar.update(int(np.minimum(new, p.episodes).sum() - np.minimum(episodes, p.episodes).sum()))
-                done = np.maximum(np.asarray(met["episodes_done"]), 1)
-                charts = {"charts/success_rate": met["success"] / done, "charts/episode_return": met["return"] / done,
-                          "charts/episode_length": met["length"] / done}
+                # Runs that had already finished idle through the others' last chunks: they get no row.
+                # A run that ended no episode in the chunk has no episode statistics (null, not 0).
+                count = np.asarray(jax.device_get(met["episodes_done"]))
+                done = np.where(count > 0, count, np.nan)
+                charts = {"charts/success_rate": np.asarray(met["success"]) / done,
+                          "charts/episode_return": np.asarray(met["return"]) / done,
+                          "charts/episode_length": np.asarray(met["length"]) / done}
                 losses = {k: v for k, v in met.items() if k.startswith("loss/")}
-                self._write_rows(self._rows("train", ts, charts | losses, {"phase": "online"}))
+                rows = self._rows("train", ts, charts | losses, {"phase": "online"})
+                self._write_rows([r for r, was in zip(rows, episodes, strict=True) if was < p.episodes])
                 episodes = new
                 for point in p.eval_points:
                     if point == p.episodes:
