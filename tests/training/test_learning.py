@@ -1,7 +1,6 @@
-"""Learning checks: slow (minutes on the CPU), run with ``pytest -m slow``."""
+"""The learning check: pretraining alone on the standard demonstrations (about 2 minutes on the 2-core CPU)."""
 
 import jax
-import pytest
 
 import mjflock
 from training.core.learner import Learner, LearnerConfig
@@ -11,7 +10,6 @@ from training.variants import VARIANTS
 PRETRAIN_UPDATES = 20_000
 
 
-@pytest.mark.slow
 def test_pretraining_on_standard_demonstrations_reaches_0_6_success():
     """PwD-MARL's pretraining alone (actor and critic, the paper's losses) on 3,000 standard APF
     episodes: the cloned policy succeeds in at least 60% of 1,000 fresh noise-free episodes.
