@@ -94,7 +94,7 @@ def test_run_folder_is_never_overwritten(program, uninterrupted):
         program.with_changes(run_dir=str(run_dir)).run()
 
 
-def test_corrupt_checkpoint_is_refused(tmp_path):
+def test_corrupt_checkpoint_is_refused(tmp_path, monkeypatch):
     tree = {"a": jnp.zeros(3), "b": jnp.ones((2, 2), jnp.int32)}
     path = tmp_path / "state.npz"
     checkpoint.save(path, tree, {"phase": "online"})
@@ -105,6 +105,12 @@ def test_corrupt_checkpoint_is_refused(tmp_path):
         checkpoint.load(path, {"a": jnp.zeros(3)})
     with pytest.raises(checkpoint.CheckpointError, match="shape"):
         checkpoint.load(path, {"a": jnp.zeros(4), "b": jnp.ones((2, 2), jnp.int32)})
+    old = tmp_path / "old.npz"  # a checkpoint of an earlier format: its networks saw other input scaling
+    monkeypatch.setattr(checkpoint, "FORMAT", 1)
+    checkpoint.save(old, tree, {})
+    monkeypatch.undo()
+    with pytest.raises(checkpoint.CheckpointError, match="has format 1, this mjflock reads 2 .*train the run again"):
+        checkpoint.load(old, tree)
     path.write_bytes(path.read_bytes()[:100])
     with pytest.raises(checkpoint.CheckpointError, match="corrupt or truncated"):
         checkpoint.load(path, tree)

@@ -14,7 +14,10 @@ from pathlib import Path
 import jax
 import numpy as np
 
-FORMAT = 1
+FORMAT = 2
+"""Bumped whenever saved networks would mean something else to this code. 2 (d0584e9): actors see the
+other agents' positions in agent diameters instead of half-maps, so format-1 actors would be fed
+inputs they were not trained on."""
 
 
 class CheckpointError(ValueError):
@@ -56,7 +59,10 @@ def load(path: str | os.PathLike, template) -> tuple[object, dict]:
             "from scratch, or restore a copy."
         ) from None
     if header.get("format") != FORMAT:
-        raise CheckpointError(f"checkpoint {path} has format {header.get('format')}, this mjflock reads {FORMAT}.")
+        raise CheckpointError(
+            f"checkpoint {path} has format {header.get('format')}, this mjflock reads {FORMAT} (its networks were "
+            "trained on other input scaling); train the run again, or use the mjflock version that wrote it."
+        )
     names = [name for name, _ in _named_leaves(template)]
     if header["names"] != names:
         raise CheckpointError(
