@@ -56,3 +56,5 @@ def test_l2_and_plain_bc_only_in_pretraining():
     assert float(online.l2) == 0.0 and float(online.bc) == 0.0
     marlwd = Learner.weights(Switches(online_demo=1.0), "online")
     assert float(marlwd.bc) == 1.0 and float(marlwd.qfilter) == 1.0 and float(marlwd.demo) == 1.0
+    no_td = Learner.weights(Switches(online_demo=1.0), "online", demo_td=False)
+    assert float(no_td.demo) == 0.0 and float(no_td.bc) == 1.0 and float(no_td.qfilter) == 1.0

@@ -61,6 +61,9 @@ class LearnerConfig:
     """'paper': beta = alpha * mean|Q| scales the BC term; 'td3bc': lambda = alpha / mean|Q| scales the RL term."""
     demo_batch: int = 8
     """Demonstration samples added to every online update when ``Switches.online_demo`` is on (MARLwD)."""
+    demo_td: bool = True
+    """MARLwD: the demonstration samples also enter the critic's TD loss (Nair et al.); off, they feed the
+    Q-filtered BC term alone. Off, MARLwD ended at 0.808 instead of 0.752 on one CPU seed (results/README.md)."""
 
     def validate(self) -> LearnerConfig:
         checks = [
@@ -299,12 +302,16 @@ class Learner:
 
     # ---------------------------------------------------------------- phases
     @staticmethod
-    def weights(s: Switches, phase: str) -> Weights:
-        """Loss weights of a phase: the L2 term and the plain BC term exist only in pretraining."""
+    def weights(s: Switches, phase: str, demo_td: bool = True) -> Weights:
+        """Loss weights of a phase: the L2 term and the plain BC term exist only in pretraining.
+
+        ``demo_td`` (``LearnerConfig.demo_td``): whether MARLwD's demonstration samples enter the TD loss.
+        """
         if phase == "pretrain":
             return Weights(critic=s.pretrain_critic, l2=s.pretrain_l2, rl=s.pretrain_rl, bc=s.pretrain_bc,
                            qfilter=0.0, demo=0.0)
-        return Weights(critic=1.0, l2=0.0, rl=1.0, bc=s.online_demo, qfilter=1.0, demo=s.online_demo)
+        return Weights(critic=1.0, l2=0.0, rl=1.0, bc=s.online_demo, qfilter=1.0,
+                       demo=s.online_demo * (1.0 if demo_td else 0.0))
 
     def pretrain_chunk(self, ts: TrainState, demos: rb.BufferState, steps: int):
         """``steps`` pretraining updates on the demonstrations (Algorithm 1, first loop)."""
@@ -334,7 +341,7 @@ class Learner:
         Each iteration steps ``num_envs`` environments with exploration noise, stores the transitions
         and makes ``updates_per_iteration`` updates per agent.
         """
-        w = self.weights(ts.switches, "online")
+        w = self.weights(ts.switches, "online", self.cfg.demo_td)
         env, cfg = self.env, self.cfg
 
         def iteration(ts, _):
