@@ -28,6 +28,7 @@ import optax
 import mjflock
 from mjflock.env import action_from_force, force_vector
 from training.apf import apf_policy, preset
+from training.core import losses
 from training.core.evaluate import rollout_episodes
 from training.core.learner import Learner, LearnerConfig
 from training.core.networks import init_agents
@@ -80,9 +81,6 @@ def main():
     opt = optax.adam(args.lr)
     actor = learner.actor
 
-    def forces(params, scaled_obs):
-        return jnp.moveaxis(jax.vmap(actor.apply)(params, jnp.moveaxis(scaled_obs, -2, 0)), 0, -2)
-
     def init(key):
         params = init_agents(actor, key, n, jnp.zeros((env.obs_size,)))
         return params, jax.vmap(opt.init)(params)
@@ -90,7 +88,7 @@ def main():
     def update(carry, key):
         params, opt_state = carry
         idx = jax.random.randint(key, (args.batch,), 0, rows)
-        loss, grad = jax.value_and_grad(lambda p: jnp.mean(jnp.sum((forces(p, obs[idx]) - target[idx]) ** 2, -1)))(params)
+        loss, grad = jax.value_and_grad(lambda p: losses.bc_loss(learner._act_scaled(p, obs[idx]), target[idx]))(params)
         step, opt_state = jax.vmap(opt.update)(grad, opt_state, params)
         return (optax.apply_updates(params, step), opt_state), loss
 
@@ -101,7 +99,7 @@ def main():
         return state, loss[:, -min(1000, args.every):].mean(axis=1)
 
     def policy(params, raw_obs):
-        return action_from_force(forces(params, raw_obs * scale))
+        return action_from_force(learner._act_scaled(params, raw_obs * scale))
 
     eval_key = jax.random.PRNGKey(99)
     fn, pp = apf_policy(env, preset("standard"))
