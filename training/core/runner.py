@@ -242,13 +242,15 @@ class Program:
                             path=p.demo_path).buffer()
 
     # ------------------------------------------------------------------ logging
-    def _rows(self, kind: str, ts, values: dict, extra: dict | None = None) -> list[dict]:
-        """One metrics row per run (NaN values become null: JSON has no NaN)."""
+    def _rows(self, kind: str, ts, values: dict, extra: dict | None = None, mask=None) -> list[dict]:
+        """One metrics row per run, or per run where ``mask`` holds (NaN values become null: JSON has no NaN)."""
         rows = []
         host = jax.device_get({"episodes": ts.episodes, "env_steps": ts.env_steps, "updates": ts.nets.updates,
                                "pretrain_steps": ts.pretrain_steps})
         vals = jax.device_get(values)
         for r, (variant, seed) in enumerate(self.runs):
+            if mask is not None and not mask[r]:
+                continue
             row = {"kind": kind, "algo": variant, "seed": seed} | {k: int(v[r]) for k, v in host.items()}
             row |= {k: _number(np.asarray(v)[r]) for k, v in vals.items()}
             rows.append(row | (extra or {}))
@@ -294,8 +296,7 @@ class Program:
         def evaluate(point_name, mask=None):
             k = jax.random.fold_in(jax.random.PRNGKey(p.eval_seed), len(host["evals"]))
             res = self._evaluate(ts, k, p.eval_episodes)
-            rows = self._rows("eval", ts, {f"eval/{m}": res[m] for m in METRICS}, {"point": point_name})
-            rows = [r for i, r in enumerate(rows) if mask is None or mask[i]]
+            rows = self._rows("eval", ts, {f"eval/{m}": res[m] for m in METRICS}, {"point": point_name}, mask)
             self._write_rows(rows)
             host["evals"].extend(rows)
 
@@ -338,8 +339,7 @@ class Program:
                           "charts/episode_return": np.asarray(met["return"]) / done,
                           "charts/episode_length": np.asarray(met["length"]) / done}
                 losses = {k: v for k, v in met.items() if k.startswith("loss/")}
-                rows = self._rows("train", ts, charts | losses, {"phase": "online"})
-                self._write_rows([r for r, was in zip(rows, episodes, strict=True) if was < p.episodes])
+                self._write_rows(self._rows("train", ts, charts | losses, {"phase": "online"}, episodes < p.episodes))
                 episodes = new
                 for point in p.eval_points:
                     if point == p.episodes:
