@@ -133,7 +133,7 @@ def main() -> int:
     figures = 0
     main_train = online_rows(raw / "main") if (raw / "main").is_dir() else []
     for name, rows in by_program.items():
-        train = online_rows(raw / name)
+        train = main_train if name == "main" else online_rows(raw / name)
         if train and name != "main":
             train += [r for r in main_train if r["algo"] == "maddpg"]
         for fig_name, fig_rows, kw in (
