@@ -13,9 +13,9 @@ Prints a markdown table; ``--out`` also writes JSON and the table next to it.
 from __future__ import annotations
 
 import argparse
-import json
 import re
 import statistics
+import sys
 import time
 from pathlib import Path
 
@@ -28,6 +28,9 @@ from training.core import buffer as rb
 from training.core.learner import Learner, LearnerConfig
 from training.core.runner import estimate_buffer_bytes
 from training.variants import VARIANTS
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # run as a script or with -m
+import report  # noqa: E402
 
 
 def _time(fn, reps):
@@ -122,11 +125,7 @@ def main():
     for r in rows:
         t = [(300_000 * r["pretrain_update_us"] + 200_000 * steps * r["iteration_us"]) / 60e6 for steps in (47, 100)]
         lines.append(f"| {r['runs']} | {t[0]:.0f} min | {t[1]:.0f} min |")
-    text = "\n".join(lines)
-    print(text)
-    if args.out:
-        Path(args.out).write_text(json.dumps({"header": header, "rows": rows}, indent=2))
-        Path(args.out).with_suffix(".md").write_text(text + "\n")
+    report.write("\n".join(lines), header, rows, args.out)
 
 
 if __name__ == "__main__":

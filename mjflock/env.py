@@ -261,10 +261,21 @@ class FlockEnv:
         return hit_shape | hit_agent | outside
 
     # ------------------------------------------------------------------ API
+    def draw(self, key: jax.Array, params: Params | None = None) -> Layout:
+        """Draw one episode's layout (obstacles, start, target) from ``key``: the costly part of a reset.
+
+        Drawing is independent of the episode before it, so a training loop can draw the layouts of
+        many future resets in one batched call and start episodes from them with :meth:`reset_from`.
+        """
+        params = self.default_params if params is None else params
+        return draw_layout(key, self._arena_scene, self._static, self._consts, params)
+
     def reset(self, key: jax.Array, params: Params | None = None) -> State:
         """Draw a new layout from ``key`` and return the episode's first state."""
-        params = self.default_params if params is None else params
-        layout = draw_layout(key, self._arena_scene, self._static, self._consts, params)
+        return self.reset_from(self.draw(key, params), params)
+
+    def reset_from(self, layout: Layout, params: Params | None = None) -> State:
+        """The first state of an episode on a drawn ``layout`` (see :meth:`draw`)."""
         qpos = self._data0.qpos.at[self._qpos_adr].set(layout.start - self._home)
         qvel = jnp.zeros_like(self._data0.qvel)
         to_target = layout.target - layout.start
@@ -340,9 +351,19 @@ class FlockEnv:
 
         ``info["final_obs"]`` keeps the true last observation, for bootstrapping at truncation.
         """
+        return self.step_autoreset_from(self.draw(key, params), state, action, params)
+
+    def step_autoreset_from(self, layout: Layout, state: State, action: jax.Array,
+                            params: Params | None = None) -> tuple[State, Step]:
+        """:meth:`step_autoreset` with the next episode's layout drawn beforehand (:meth:`draw`).
+
+        Equal to ``step_autoreset(key, ...)`` when ``layout = draw(key)``. The layout draw is most of
+        a reset's cost and needs nothing from the episode, so training draws a chunk's layouts in one
+        batched call and keeps them out of its sequential loop.
+        """
         new, out = self.step(state, action, params)
         done = out.terminated | out.truncated
-        fresh = self.reset(key, params)
+        fresh = self.reset_from(layout, params)
         new = jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, new)
         info = dict(out.info, final_obs=out.obs)
         return new, out.replace(obs=new.obs, info=info)

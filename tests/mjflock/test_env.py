@@ -133,6 +133,11 @@ def test_autoreset_starts_new_episode_and_keeps_final_obs(env, jit_reset):
     assert bool(o.terminated) and int(s2.t) == 0
     np.testing.assert_array_equal(o.obs, s2.obs)
     assert not np.allclose(o.info["final_obs"], o.obs)
+    # A layout drawn beforehand gives the same step: what training does to keep draws out of its loop.
+    s3, o3 = jax.jit(env.step_autoreset_from)(env.draw(jax.random.PRNGKey(5)), s, still)
+    jax.tree.map(np.testing.assert_array_equal, (s3, o3), (s2, o))
+    jax.tree.map(np.testing.assert_array_equal, env.reset_from(env.draw(jax.random.PRNGKey(7))),
+                 env.reset(jax.random.PRNGKey(7)))
 
 
 def test_params_refuse_nonsense():

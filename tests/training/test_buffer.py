@@ -36,3 +36,27 @@ def test_sampling_reads_only_filled_rows():
 def test_capacity_must_be_positive():
     with pytest.raises(ValueError, match="capacity"):
         rb.init(jax.tree.map(lambda x: x[0], _batch([0.0])), capacity=0)
+
+
+def test_sample_appended_equals_sampling_after_the_write():
+    """Row for row, across the wrap-around: the new rows come from the batch, the rest from the buffer."""
+    state = rb.init(jax.tree.map(lambda x: x[0], _batch([0.0])), capacity=7)
+    state = rb.add(state, _batch([1, 2, 3, 4, 5]))
+    new = _batch([6, 7, 8])  # rows 5, 6 and (wrapped) 0
+    for seed in range(5):
+        key = jax.random.PRNGKey(seed)
+        after = rb.sample(rb.add(state, new), key, (3, 64))
+        appended = rb.sample_appended(state, new, key, (3, 64))
+        jax.tree.map(np.testing.assert_array_equal, appended, after)
+        assert 8.0 in np.asarray(appended.reward)  # the wrapped row is drawn, from the batch
+    with pytest.raises(ValueError, match="capacity"):
+        rb.sample_appended(state, _batch(range(8)), jax.random.PRNGKey(0), (4,))
+
+
+def test_written_after_changes_no_value_even_for_non_finite_reads():
+    batch = _batch([1.5, -2.0])
+    batch = batch.replace(terminated=jnp.array([True, False]))
+    for read in (0.0, -3.0, jnp.nan, jnp.inf, -jnp.inf):
+        reads = _batch([read])
+        tied = jax.jit(rb.written_after)(batch, reads)
+        jax.tree.map(np.testing.assert_array_equal, tied, batch)

@@ -61,3 +61,46 @@ def from_arrays(data: Transition) -> BufferState:
     """A full, read-only buffer over fixed arrays (the demonstrations)."""
     n = jax.tree.leaves(data)[0].shape[0]
     return BufferState(data, jnp.int32(0), jnp.int32(n))
+
+
+def sample_appended(state: BufferState, batch: Transition, key: jax.Array, shape: tuple[int, ...]) -> Transition:
+    """``sample(add(state, batch), key, shape)``, reading the appended rows from ``batch``, not from the buffer.
+
+    Equal to sampling the buffer after the write, row for row. It lets a training step gather its
+    minibatch from the buffer as it was and write the new rows in place: gathered from ``add``'s
+    result instead, the write is fused into the gather and XLA keeps the old buffer alive beside the
+    new one, copying all of it every step (``benchmarks/train_throughput.py`` counts such copies).
+    """
+    capacity = jax.tree.leaves(state.data)[0].shape[0]
+    b = jax.tree.leaves(batch)[0].shape[0]
+    if b > capacity:
+        raise ValueError(f"cannot append {b} transitions to a buffer of capacity {capacity}.")
+    size = jnp.minimum(state.size + b, capacity)
+    idx = jax.random.randint(key, shape, 0, jnp.maximum(size, 1))
+    offset = (idx - state.insert) % capacity
+    fresh = offset < b
+    pick = jnp.minimum(offset, b - 1)
+
+    def rows(buf, x):
+        mask = fresh.reshape(fresh.shape + (1,) * (buf.ndim - 1))
+        return jnp.where(mask, x[pick], buf[idx])
+
+    return jax.tree.map(rows, state.data, batch)
+
+
+def written_after(batch: Transition, reads) -> Transition:
+    """``batch`` unchanged, but computed from ``reads`` as far as XLA can tell: writing it waits for them.
+
+    A training step that gathers its minibatch from the buffer and writes the new transitions into
+    the same buffer must gather first. XLA does not see that order unless the write depends on the
+    gather (an ``optimization_barrier`` did not do it): it then keeps a copy of the whole buffer for
+    the gather, every step. Each written value gets a term that is 0 for any gathered value,
+    finite or not, and that XLA cannot fold away.
+    """
+    firsts = [x.reshape(-1)[0].astype(jnp.float32) for x in jax.tree.leaves(reads)]
+    zero = sum(jnp.where(jnp.isfinite(v), v * 0.0, 0.0) for v in firsts)
+
+    def tie(x):
+        return x | (zero != 0) if x.dtype == jnp.bool_ else x + zero.astype(x.dtype)
+
+    return jax.tree.map(tie, batch)

@@ -270,12 +270,21 @@ class Learner:
                    "loss/qfilter_kept": kept}
         return ga, gc, metrics
 
-    def sample(self, source: rb.BufferState, bc_source: rb.BufferState | None, key, size: int | None = None):
-        """Every agent's own minibatch (leaves (n, size or M, ...)), scaled; and a demonstration one if ``bc_source``."""
+    def sample(self, source: rb.BufferState, bc_source: rb.BufferState | None, key, size: int | None = None,
+               appended: rb.Transition | None = None, count: int | None = None):
+        """Every agent's own minibatch (leaves (n, size or M, ...)), scaled; and a demonstration one if ``bc_source``.
+
+        ``appended``: transitions to sample as if already added to ``source`` (:func:`buffer.sample_appended`).
+        ``count``: that many minibatches at once, along a new leading axis.
+        """
         k_b, k_d = jax.random.split(key)
-        batch = self._scaled(rb.sample(source, k_b, (self.n, size or self.cfg.batch_size)))
-        bc_batch = None if bc_source is None else self._scaled(rb.sample(bc_source, k_d, (self.n, self.cfg.demo_batch)))
-        return batch, bc_batch
+        lead = () if count is None else (count,)
+        shape = lead + (self.n, size or self.cfg.batch_size)
+        rows = rb.sample(source, k_b, shape) if appended is None else rb.sample_appended(source, appended, k_b, shape)
+        batch = self._scaled(rows)
+        if bc_source is None:
+            return batch, None
+        return batch, self._scaled(rb.sample(bc_source, k_d, lead + (self.n, self.cfg.demo_batch)))
 
     def update(self, nets: Nets, batch: rb.Transition, bc_batch: rb.Transition | None, w: Weights):
         """One update of every agent's actor and critic, each on its own minibatch, then soft targets.
@@ -332,6 +341,23 @@ class Learner:
         frac = jnp.clip(episodes / jnp.maximum(total_episodes, 1), 0.0, 1.0)
         return self.cfg.noise_start + frac * (self.cfg.noise_end - self.cfg.noise_start)
 
+    def _updates(self, nets: Nets, batches, w: Weights, learn):
+        """One update per minibatch of ``batches`` (leading axis: ``updates_per_iteration``), kept only where ``learn``.
+
+        A run that does not learn yet computes its updates and drops them (a select, not a branch: on a
+        GPU a branch, or a loop with a traced trip count, waits for the device once per iteration).
+        """
+        k = self.cfg.updates_per_iteration
+        if k == 0:  # ``batches`` holds one unused minibatch
+            shapes = jax.eval_shape(lambda: self.update(nets, *jax.tree.map(lambda x: x[0], batches), w)[1])
+            return nets, jax.tree.map(lambda m: jnp.zeros(m.shape, m.dtype), shapes)
+        if k == 1:
+            updated, met = self.update(nets, *jax.tree.map(lambda x: x[0], batches), w)
+        else:
+            updated, met = jax.lax.scan(lambda nets, b: self.update(nets, *b, w), nets, batches)
+            met = jax.tree.map(lambda m: jnp.mean(m, axis=0), met)
+        return self._select(learn, updated, nets), met
+
     def online_chunk(self, ts: TrainState, demos: rb.BufferState | None, iterations: int, total_episodes):
         """``iterations`` online iterations (Algorithm 1, second loop); a run stops at ``total_episodes``.
 
@@ -343,41 +369,44 @@ class Learner:
         """
         w = self.weights(ts.switches, "online", self.cfg.demo_td)
         env, cfg = self.env, self.cfg
+        # The chunk's randomness that needs nothing from the loop is drawn up front, in one batched call:
+        # the exploration noise and the layouts of the episodes that may start at each iteration (the
+        # draw is most of a reset's cost). The sequential loop, whose latency sets the GPU time of the
+        # paper's 20M iterations, then holds no layout draw: on this CPU an autoreset step at one env
+        # cost 100 us with the draw inside and 25 us without (benchmarks/iteration_latency.py).
+        key, k_chunk = jax.random.split(ts.key)
 
-        def iteration(ts, _):
-            key, k_noise, k_env, k_upd = jax.random.split(ts.key, 4)
+        def draws(k):
+            k_noise, k_env, k_upd = jax.random.split(k, 3)
+            layouts = jax.vmap(env.draw, in_axes=(0, None))(jax.random.split(k_env, cfg.num_envs), self.params)
+            return jax.random.normal(k_noise, (cfg.num_envs, self.n, 2)), layouts, k_upd
+
+        xs = jax.vmap(draws)(jax.random.split(k_chunk, iterations))
+        step = jax.vmap(env.step_autoreset_from, in_axes=(0, 0, 0, None))
+
+        def iteration(ts, x):
+            noise, layouts, k_upd = x
             active = ts.episodes < total_episodes
             obs = ts.env_state.obs
             std = self.noise_std(ts.episodes, total_episodes)
             # Gaussian exploration noise on the force, then back onto the unit disk and into the env's action.
-            force = self.force(ts.nets.actor, obs)
-            force = force + std * jax.random.normal(k_noise, force.shape)
-            action = action_from_force(force)
-            env_state, out = env.step_autoreset_batch(k_env, ts.env_state, action, self.params)
+            action = action_from_force(self.force(ts.nets.actor, obs) + std * noise)
+            env_state, out = step(layouts, ts.env_state, action, self.params)
             tr = rb.Transition(obs, action, out.reward, out.info["final_obs"], out.terminated, out.truncated)
             done = out.terminated | out.truncated
-            buffer = rb.add(ts.buffer, tr)
+            # The iteration's minibatches: drawn from the buffer with ``tr`` in it, gathered from the buffer
+            # as it was (buffer.sample_appended), and ``tr`` written after the gather (buffer.written_after),
+            # so that XLA writes it in place. Gathered from the written buffer, the write was fused into the
+            # gather and the whole buffer copied every iteration (8.8 ms instead of 1.1 ms per CPU
+            # iteration at 300,000 rows); without the order, XLA copies it to be safe.
+            # ``benchmarks/train_throughput.py`` and tests/training/test_learner.py count such copies.
+            batches = self.sample(ts.buffer, demos, k_upd, appended=tr, count=max(cfg.updates_per_iteration, 1))
+            buffer = rb.add(ts.buffer, rb.written_after(tr, batches))
             # Only the networks are frozen once a run has its episodes: masking the buffer would copy it.
             learn = active & (buffer.size >= jnp.maximum(cfg.learning_starts, cfg.batch_size))
-
-            # The updates run in a while loop whose trip count is traced (0 while a run does not
-            # learn), each drawing its minibatches from the buffer inside the loop. Gathered in the
-            # loop's own body, XLA cannot fuse the buffer write into the minibatch gather; that fusion
-            # (what an inlined one-update lax.scan gets) keeps the old buffer alive beside the new one
-            # and copies the whole buffer every iteration: 8.8 ms instead of 1.1 ms per CPU iteration
-            # at 300,000 rows (benchmarks/train_throughput_cpu.md).
-            def one_update(u, carry):
-                nets, met_sum = carry
-                nets, met = self.update(nets, *self.sample(buffer, demos, jax.random.fold_in(k_upd, u)), w)
-                return nets, jax.tree.map(lambda a, b: a + b, met_sum, met)
-
-            n_updates = jnp.where(learn, cfg.updates_per_iteration, 0)
-            shapes = jax.eval_shape(lambda: self.update(ts.nets, *self.sample(buffer, demos, k_upd), w)[1])
-            met0 = jax.tree.map(lambda m: jnp.zeros(m.shape, m.dtype), shapes)
-            nets, met = jax.lax.fori_loop(0, n_updates, one_update, (ts.nets, met0))
-            met = jax.tree.map(lambda m: m / jnp.maximum(n_updates, 1), met)
+            nets, met = self._updates(ts.nets, batches, w, learn)
             new = ts.replace(
-                nets=nets, key=key, env_state=env_state, buffer=buffer,
+                nets=nets, env_state=env_state, buffer=buffer,
                 iterations=ts.iterations + active.astype(jnp.int32),
                 episodes=ts.episodes + jnp.where(active, done.sum(), 0).astype(jnp.int32),
                 env_steps=ts.env_steps + jnp.where(active, cfg.num_envs, 0).astype(jnp.int32),
@@ -390,7 +419,8 @@ class Learner:
             }
             return new, (stats, met, learn)
 
-        ts, (stats, met, learned) = jax.lax.scan(iteration, ts, None, length=iterations)
+        ts, (stats, met, learned) = jax.lax.scan(iteration, ts, xs)
+        ts = ts.replace(key=key)
         # Loss metrics: the mean over the iterations that made updates.
         met = jax.tree.map(lambda m: jnp.sum(m * learned) / jnp.maximum(learned.sum(), 1), met)
         return ts, jax.tree.map(jnp.sum, stats) | met

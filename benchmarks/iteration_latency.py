@@ -1,0 +1,191 @@
+"""Where the latency of one ``paper``-preset iteration goes, and what cuts it, side by side in one process.
+
+The paper's protocol is ~10-20M sequential iterations (one env step and one minibatch-32 update per
+agent), so the latency of one iteration, not throughput, sets the GPU time of every study. This
+script times, for one run (and optionally 10 and 60 vmapped runs):
+
+* ``iteration``: one online iteration of ``Learner.online_chunk``, as training runs it;
+* its parts, each in its own ``lax.scan``: the env step with the next layout drawn beforehand
+  (what the training loop runs), the env step drawing its layout inside (``step_autoreset``, what the
+  loop ran before), and one update of every agent on a minibatch of a full buffer;
+* ``k envs``: ``num_envs = updates_per_iteration = k``, the paper's one update per transition with
+  k transitions per iteration (not the paper's protocol: the acting policy lags up to k updates);
+  read its "per transition" column;
+* ``--baseline DIR``: the same iteration from an older checkout of the package (a subprocess running
+  that checkout's ``benchmarks/train_throughput.py``), for a ratio measured in the same call;
+* ``--xla-flags "FLAGS" ...``: the iteration again in a subprocess per value of ``XLA_FLAGS``.
+
+    python benchmarks/iteration_latency.py --out $OUT/latency.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+import mjflock
+from training.core import buffer as rb
+from training.core.learner import Learner, LearnerConfig
+from training.variants import VARIANTS
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # run as a script or with -m
+import report  # noqa: E402
+
+
+def _best(fn, reps: int) -> float:
+    jax.block_until_ready(fn())  # compile and warm up
+    out = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        jax.block_until_ready(fn())
+        out.append(time.perf_counter() - t)
+    return min(out)
+
+
+def _switches(runs: int):
+    return jax.tree.map(lambda *x: jnp.asarray(x, jnp.float32), *[VARIANTS["pwd"]] * runs)
+
+
+def iteration_us(env, cfg: LearnerConfig, runs: int, iterations: int, reps: int, hlo_out: str | None = None) -> float:
+    """µs per online iteration of ``runs`` vmapped PwD-MARL runs, every iteration making its updates.
+
+    ``hlo_out``: also write the compiled chunk's optimised HLO there (its kernels, for counting).
+    """
+    learner = Learner(env, cfg)
+    ts = jax.jit(jax.vmap(learner.init))(jax.vmap(jax.random.PRNGKey)(jnp.arange(runs)), _switches(runs))
+    onl = jax.jit(jax.vmap(learner.online_chunk, in_axes=(0, None, None, None)), static_argnums=2, donate_argnums=0)
+    if hlo_out:
+        Path(hlo_out).write_text(onl.lower(ts, None, iterations, 10**9).compile().as_text())
+    ts, _ = onl(ts, None, max(iterations, cfg.learning_starts // cfg.num_envs + 1), 10**9)  # past learning_starts
+    state = {"ts": ts}
+
+    def run():
+        state["ts"], m = onl(state["ts"], None, iterations, 10**9)
+        return m
+
+    return 1e6 * _best(run, reps) / iterations
+
+
+def env_parts_us(env, steps: int, reps: int) -> dict[str, float]:
+    """µs per env step at one env inside a scan: layout drawn beforehand vs drawn inside the step."""
+    params = env.default_params
+    key = jax.random.PRNGKey(0)
+    state0 = env.reset_batch(key, 1)
+    keys = jax.random.split(key, steps)
+    act = jax.random.uniform(key, (steps, 1, env.num_agents, 2), minval=-1, maxval=1)
+    layouts = jax.vmap(lambda k: jax.vmap(env.draw, in_axes=(0, None))(k[None], params))(keys)
+    step_from = jax.vmap(env.step_autoreset_from, in_axes=(0, 0, 0, None))
+
+    @jax.jit
+    def drawn_before(s):
+        return jax.lax.scan(lambda s, x: (step_from(x[0], s, x[1], params)[0], None), s, (layouts, act))[0]
+
+    @jax.jit
+    def drawn_inside(s):
+        return jax.lax.scan(lambda s, x: (env.step_autoreset_batch(x[0], s, x[1], params)[0], None), s, (keys, act))[0]
+
+    return {"env step, layout drawn beforehand": 1e6 * _best(lambda: drawn_before(state0), reps) / steps,
+            "env step, layout drawn inside (before this change)": 1e6 * _best(lambda: drawn_inside(state0), reps) / steps}
+
+
+def update_us(env, cfg: LearnerConfig, steps: int, reps: int) -> float:
+    """µs per update of every agent (sample a minibatch of a full buffer, actor and critic steps, targets)."""
+    learner = Learner(env, cfg)
+    ts = learner.init(jax.random.PRNGKey(0), VARIANTS["pwd"])
+    k = jax.random.PRNGKey(1)
+    buffer = rb.from_arrays(jax.tree.map(lambda x: jax.random.uniform(k, (cfg.buffer_size,) + x.shape).astype(x.dtype),
+                                         learner.example))
+    w = learner.weights(ts.switches, "online")
+
+    @jax.jit
+    def run(nets):
+        def body(nets, i):
+            return learner.update(nets, *learner.sample(buffer, None, jax.random.fold_in(k, i)), w)[0], None
+        return jax.lax.scan(body, nets, jnp.arange(steps))[0]
+
+    return 1e6 * _best(lambda: run(ts.nets), reps) / steps
+
+
+def baseline_us(directory: str, iterations: int, reps: int) -> float:
+    """The iteration latency of an older checkout, from its own train_throughput.py (one run)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "base.json"
+        path = os.pathsep.join([str(Path(directory).resolve()), os.environ.get("PYTHONPATH", "")])
+        env = dict(os.environ, PYTHONPATH=path)
+        subprocess.run([sys.executable, "benchmarks/train_throughput.py", "--runs", "1", "--pretrain-steps", "10",
+                        "--iterations", str(iterations), "--reps", str(reps), "--out", str(out)],
+                       cwd=directory, env=env, check=True, stdout=subprocess.DEVNULL)
+        return json.loads(out.read_text())["rows"][0]["iteration_us"]
+
+
+def flagged_us(flags: str, iterations: int, reps: int) -> float:
+    """The one-run iteration latency in a fresh process with ``XLA_FLAGS=flags``."""
+    env = dict(os.environ, XLA_FLAGS=(os.environ.get("XLA_FLAGS", "") + " " + flags).strip())
+    done = subprocess.run([sys.executable, __file__, "--only-iteration", "--iterations", str(iterations),
+                           "--reps", str(reps)], env=env, capture_output=True, text=True)
+    if done.returncode:  # an unknown flag, say: the row says so instead of ending the benchmark
+        print(done.stderr[-2000:], file=sys.stderr)
+        return float("nan")
+    return float(done.stdout.strip().splitlines()[-1])
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--iterations", type=int, default=1_000, help="iterations per timed chunk")
+    ap.add_argument("--reps", type=int, default=3, help="timed chunks per row (the best is kept)")
+    ap.add_argument("--runs", type=int, nargs="*", default=[], help="also time this many vmapped runs (e.g. 10 60)")
+    ap.add_argument("--k-envs", type=int, nargs="*", default=[4, 16])
+    ap.add_argument("--baseline", type=str, default=None, help="an older checkout (a folder with mjflock/ and training/)")
+    ap.add_argument("--xla-flags", type=str, action="append", default=[], help="repeat: one subprocess per value")
+    ap.add_argument("--only-iteration", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--hlo-out", type=str, default=None, help="write the 1-run chunk's compiled HLO to this file")
+    ap.add_argument("--out", type=str, default=None)
+    args = ap.parse_args()
+    env = mjflock.make("flocking")
+    paper = LearnerConfig(learning_starts=32)  # the paper preset's sizes: 1 env, 1 update per transition
+    if args.only_iteration:
+        print(iteration_us(env, paper, 1, args.iterations, args.reps))
+        return
+    rows = []
+
+    def row(what, us, transitions=1, runs=1):
+        rows.append({"what": what, "runs": runs, "us": us, "us_per_transition": us / transitions})
+        print(f"{what}: {us:.0f} µs", flush=True)
+
+    base = iteration_us(env, paper, 1, args.iterations, args.reps, args.hlo_out)
+    row("iteration (1 env, 1 update per agent)", base)
+    for r in args.runs:
+        row(f"iteration, {r} runs vmapped", iteration_us(env, paper, r, args.iterations, args.reps), runs=r)
+    for what, us in env_parts_us(env, args.iterations, args.reps).items():
+        row(what, us)
+    row("update of 3 actors and 3 critics (sample included)", update_us(env, paper, args.iterations, args.reps))
+    for k in args.k_envs:
+        cfg = LearnerConfig(learning_starts=32, num_envs=k, updates_per_iteration=k)
+        us = iteration_us(env, cfg, 1, max(args.iterations // k, 50), args.reps)
+        row(f"iteration, {k} envs and {k} updates per agent", us, transitions=k)
+    if args.baseline:
+        row(f"iteration, baseline checkout {args.baseline}", baseline_us(args.baseline, args.iterations, args.reps))
+    for flags in args.xla_flags:
+        row(f"iteration, XLA_FLAGS={flags}", flagged_us(flags, args.iterations, args.reps))
+    dev = jax.devices()[0]
+    header = (f"device: {dev.platform} {dev.device_kind}; jax {jax.__version__}; {time.strftime('%Y-%m-%d')}\n"
+              f"command: python benchmarks/iteration_latency.py {' '.join(sys.argv[1:])}")
+    lines = [header, "", "| what | runs | µs per iteration | µs per transition | vs the iteration row |",
+             "| --- | --- | --- | --- | --- |"]
+    for r in rows:
+        per = r["us_per_transition"]
+        lines.append(f"| {r['what']} | {r['runs']} | {r['us']:.0f} | {per:.0f} | {per / base:.2f} |")
+    report.write("\n".join(lines), header, rows, args.out)
+
+
+if __name__ == "__main__":
+    main()
