@@ -55,29 +55,30 @@ def measure(env, runs: int, variants: list[str], pretrain_steps: int, iterations
         lambda x: jax.random.uniform(k, (20_000,) + x.shape).astype(x.dtype), learner.example))
     pre = jax.jit(jax.vmap(learner.pretrain_chunk, in_axes=(0, None, None)), static_argnums=2, donate_argnums=0)
     onl = jax.jit(jax.vmap(learner.online_chunk, in_axes=(0, None, None, None)), static_argnums=2, donate_argnums=0)
+    online_demos = demos if any_demo else None
+    # Compiled once, ahead of time: the timed calls run these executables ("compile s" is this step).
+    t0 = time.perf_counter()
+    pre = pre.lower(ts, demos, pretrain_steps).compile()
+    onl = onl.lower(ts, online_demos, iterations, 10**9).compile()
+    compile_s = time.perf_counter() - t0
     # A regression check of the compiled program: XLA must write the replay buffer in place, not copy
     # it every iteration (learner.online_chunk says how that was once the case).
-    hlo = onl.lower(ts, demos if any_demo else None, iterations, 10**9).compile().as_text()
     big = re.compile(rf"[\[,]{cfg.buffer_size}[,\]]")
-    buffer_copies = sum(1 for line in hlo.splitlines() if " copy(" in line and big.search(line.split(" copy(")[0]))
-    t0 = time.perf_counter()
-    ts, _ = pre(ts, demos, pretrain_steps)
-    ts, _ = onl(ts, demos if any_demo else None, iterations, 10**9)
-    jax.block_until_ready(ts)
-    compile_s = time.perf_counter() - t0
-    # Fill the buffer past learning_starts so that every timed iteration makes its updates, and make
-    # sure neither function compiles again inside the timed calls.
-    ts, _ = onl(ts, demos if any_demo else None, iterations, 10**9)
-    ts, _ = pre(ts, demos, pretrain_steps)
+    buffer_copies = sum(1 for line in onl.as_text().splitlines()
+                        if " copy(" in line and big.search(line.split(" copy(")[0]))
+    # Fill the buffer past learning_starts so that every timed iteration makes its updates.
+    ts, _ = pre(ts, demos)
+    for _ in range(2):
+        ts, _ = onl(ts, online_demos, 10**9)
     jax.block_until_ready(ts)
     state = {"ts": ts}
 
     def run_pre():
-        state["ts"], m = pre(state["ts"], demos, pretrain_steps)
+        state["ts"], m = pre(state["ts"], demos)
         return m
 
     def run_onl():
-        state["ts"], m = onl(state["ts"], demos if any_demo else None, iterations, 10**9)
+        state["ts"], m = onl(state["ts"], online_demos, 10**9)
         return m
 
     pre_best, pre_med = _time(run_pre, reps)

@@ -26,7 +26,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
 from training.core.runner import bootstrap_ci  # noqa: E402
-from viz.plots import RunError, load_runs, plot  # noqa: E402
+from viz.plots import NoRowsYet, RunError, load_runs, plot  # noqa: E402
 
 BINS = 40
 
@@ -45,9 +45,9 @@ def eval_rows(program_dir: Path, kind: str = "eval") -> list[dict]:
     """The program's evaluation (or online training) rows; none if it has not written any yet."""
     try:
         return [r | {"program": program_dir.name} for r in load_runs([program_dir], kind)]
+    except NoRowsYet:
+        return []
     except RunError as e:
-        if "no evaluation rows" in str(e) or "no training rows" in str(e) or "has no metrics.jsonl" in str(e):
-            return []
         raise SystemExit(str(e)) from None
 
 

@@ -49,6 +49,10 @@ class RunError(ValueError):
     """A run folder that cannot be plotted."""
 
 
+class NoRowsYet(RunError):
+    """Run folders that hold no rows of the asked kind yet (or no metrics.jsonl): nothing wrong, nothing to plot."""
+
+
 @dataclasses.dataclass(frozen=True)
 class Args:
     runs: Annotated[tuple[Path, ...], tyro.conf.Positional]
@@ -70,7 +74,8 @@ def load_runs(runs, kind: str = "eval") -> list[dict]:
     """Every ``kind`` row of the run folders, each with ``"algo"`` and ``"run"`` (its folder) set.
 
     ``kind`` is ``"eval"`` (evaluations) or ``"train"`` (training rows of the online phase; pretraining
-    rows are left out). Raises :class:`RunError` for a folder without ``metrics.jsonl``, a line that is
+    rows are left out). Raises :class:`NoRowsYet` (a :class:`RunError`) for a folder without ``metrics.jsonl``
+    or without rows of ``kind``, and :class:`RunError` for a line that is
     not JSON, or a row without an algorithm, seed or episode count.
     """
     if kind not in ("eval", "train"):
@@ -80,7 +85,7 @@ def load_runs(runs, kind: str = "eval") -> list[dict]:
     for run in map(Path, runs):
         metrics = run / "metrics.jsonl"
         if not metrics.is_file():
-            raise RunError(f"run folder '{run}' has no metrics.jsonl; give folders that training wrote "
+            raise NoRowsYet(f"run folder '{run}' has no metrics.jsonl; give folders that training wrote "
                            "(each holds config.json and metrics.jsonl).")
         config = run / "config.json"
         default_algo = json.loads(config.read_text()).get("algo") if config.is_file() else None
@@ -101,7 +106,7 @@ def load_runs(runs, kind: str = "eval") -> list[dict]:
             rows.append(dict(row, run=str(run)))
     if not rows:
         hint = "has training evaluated yet?" if kind == "eval" else "has the online phase started yet?"
-        raise RunError(f"no {what} rows (\"kind\": \"{kind}\") in {', '.join(map(str, runs))}; {hint}")
+        raise NoRowsYet(f"no {what} rows (\"kind\": \"{kind}\") in {', '.join(map(str, runs))}; {hint}")
     return rows
 
 

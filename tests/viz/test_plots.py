@@ -78,14 +78,15 @@ def test_figure_has_one_curve_per_algorithm_and_the_papers_axes(runs):
 
 def test_bad_folders_are_refused(tmp_path, runs):
     (tmp_path / "empty").mkdir()
-    with pytest.raises(plots.RunError, match="has no metrics.jsonl"):
+    with pytest.raises(plots.NoRowsYet, match="has no metrics.jsonl"):
         plots.load_runs([tmp_path / "empty"])
     bad = write_run(tmp_path / "bad", "pwd", [{"kind": "eval", "episodes": 0, "eval/success_rate": 0.1}])
-    with pytest.raises(plots.RunError, match="without seed"):
+    with pytest.raises(plots.RunError, match="without seed") as broken:
         plots.load_runs([bad])
+    assert not isinstance(broken.value, plots.NoRowsYet)  # results/build.py skips only folders with no rows yet
     with pytest.raises(plots.RunError, match="no row holds 'eval/nope'"):
         plots.plot(plots.load_runs(runs), metrics=("eval/nope",))
-    with pytest.raises(plots.RunError, match="no training rows"):
+    with pytest.raises(plots.NoRowsYet, match="no training rows"):
         plots.load_runs([bad], kind="train")
     with pytest.raises(plots.RunError, match="bins must be a positive number"):
         plots.curves(plots.load_runs(runs), "eval/success_rate", bins=0)
