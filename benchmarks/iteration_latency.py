@@ -8,6 +8,7 @@ script times, for one run (and optionally 10 and 60 vmapped runs):
 * its parts, each in its own ``lax.scan``: the env step with the next layout drawn beforehand
   (what the training loop runs), the env step drawing its layout inside (``step_autoreset``, what the
   loop ran before), and one update of every agent on a minibatch of a full buffer;
+* a candidate for the update, measured only here: Adam over raveled parameters (``optax.flatten``);
 * ``k envs``: ``num_envs = updates_per_iteration = k``, the paper's one update per transition with
   k transitions per iteration (not the paper's protocol: the acting policy lags up to k updates);
   read its "per transition" column;
@@ -31,6 +32,7 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import optax
 
 import mjflock
 from training.core import buffer as rb
@@ -97,9 +99,15 @@ def env_parts_us(env, steps: int, reps: int) -> dict[str, float]:
             "env step, layout drawn inside (before this change)": 1e6 * _best(lambda: drawn_inside(state0), reps) / steps}
 
 
-def update_us(env, cfg: LearnerConfig, steps: int, reps: int) -> float:
-    """µs per update of every agent (sample a minibatch of a full buffer, actor and critic steps, targets)."""
+def update_us(env, cfg: LearnerConfig, steps: int, reps: int, flat_adam: bool = False) -> float:
+    """µs per update of every agent (sample a minibatch of a full buffer, actor and critic steps, targets).
+
+    ``flat_adam``: a candidate, measured only here: Adam over each network's parameters raveled into
+    one vector (``optax.flatten``), a few large elementwise kernels instead of one set per layer.
+    """
     learner = Learner(env, cfg)
+    if flat_adam:
+        learner.opt = optax.flatten(optax.adam(cfg.lr))
     ts = learner.init(jax.random.PRNGKey(0), VARIANTS["pwd"])
     k = jax.random.PRNGKey(1)
     buffer = rb.from_arrays(jax.tree.map(lambda x: jax.random.uniform(k, (cfg.buffer_size,) + x.shape).astype(x.dtype),
@@ -168,6 +176,8 @@ def main():
     for what, us in env_parts_us(env, args.iterations, args.reps).items():
         row(what, us)
     row("update of 3 actors and 3 critics (sample included)", update_us(env, paper, args.iterations, args.reps))
+    row("update, candidate: Adam on raveled parameters (optax.flatten)",
+        update_us(env, paper, args.iterations, args.reps, flat_adam=True))
     for k in args.k_envs:
         cfg = LearnerConfig(learning_starts=32, num_envs=k, updates_per_iteration=k)
         us = iteration_us(env, cfg, 1, max(args.iterations // k, 50), args.reps)
