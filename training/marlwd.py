@@ -1,7 +1,8 @@
 """MARLwD (after Nair et al. 2018): MADDPG with a demonstration buffer kept for the whole online phase.
 
 No pretraining. Every online update of agent i draws, besides its M = 32 online samples, a
-demonstration minibatch (``--learner.demo-batch``, default 8) that enters the TD loss, and adds a
+demonstration minibatch (``--learner.demo-batch``, default 8) that joins the TD minibatch (each
+demonstration one sample among M + 8; ``--learner.no-demo-td`` leaves them out), and adds a
 behaviour-cloning term with a Q-filter: clone a demonstrated action only where the critic prefers it,
 
     actor:   -Q_i(o, ..., pi_i(o_i), ...)

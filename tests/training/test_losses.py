@@ -21,6 +21,15 @@ def test_critic_td_loss():
     assert float(losses.critic_td_loss(jnp.array([1.0, 3.0]), jnp.array([2.0, 1.0]))) == pytest.approx(2.5)
 
 
+def test_pooled_td_loss_counts_each_demonstration_as_one_sample():
+    q, y = jnp.array([1.0, 3.0, 0.0]), jnp.array([2.0, 1.0, 0.0])  # squared errors 1, 4, 0
+    q_d, y_d = jnp.array([5.0]), jnp.array([2.0])  # squared error 9
+    # with the demonstration: (1 + 4 + 0 + 9) / 4 = 3.5 (a loss of its own would give 5/3 + 9 = 10.67)
+    assert float(losses.pooled_td_loss(q, y, q_d, y_d, 1.0)) == pytest.approx(3.5)
+    # demonstrations switched off: the online mean alone, (1 + 4 + 0) / 3
+    assert float(losses.pooled_td_loss(q, y, q_d, y_d, 0.0)) == pytest.approx(5 / 3)
+
+
 def test_l2_norm_is_the_norm_not_its_square():
     # sqrt(3^2 + 4^2 + 0^2) = 5
     assert float(losses.l2_norm({"w": jnp.array([3.0, 4.0]), "b": jnp.zeros(1)})) == pytest.approx(5.0)

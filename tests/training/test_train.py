@@ -109,7 +109,8 @@ def test_corrupt_checkpoint_is_refused(tmp_path, monkeypatch):
     monkeypatch.setattr(checkpoint, "FORMAT", 1)
     checkpoint.save(old, tree, {})
     monkeypatch.undo()
-    with pytest.raises(checkpoint.CheckpointError, match="has format 1, this mjflock reads 2 .*train the run again"):
+    with pytest.raises(checkpoint.CheckpointError,
+                       match="has format 1, this mjflock reads 3 .*agent diameters.*MARLwD.*train the run again"):
         checkpoint.load(old, tree)
     path.write_bytes(path.read_bytes()[:100])
     with pytest.raises(checkpoint.CheckpointError, match="corrupt or truncated"):

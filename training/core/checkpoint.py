@@ -14,10 +14,13 @@ from pathlib import Path
 import jax
 import numpy as np
 
-FORMAT = 2
-"""Bumped whenever saved networks would mean something else to this code. 2 (d0584e9): actors see the
-other agents' positions in agent diameters instead of half-maps, so format-1 actors would be fed
-inputs they were not trained on."""
+FORMAT = 3
+"""Bumped whenever a saved state would mean something else to this code, or train on differently."""
+CHANGES = {
+    2: "actors see the other agents' positions in agent diameters instead of half-maps (d0584e9)",
+    3: "MARLwD's demonstration samples join the TD minibatch instead of a TD loss of their own weight",
+}
+"""What changed at each format: why an older checkpoint is refused."""
 
 
 class CheckpointError(ValueError):
@@ -58,10 +61,12 @@ def load(path: str | os.PathLike, template) -> tuple[object, dict]:
             f"checkpoint {path} is corrupt or truncated ({type(e).__name__}); delete it to restart the run "
             "from scratch, or restore a copy."
         ) from None
-    if header.get("format") != FORMAT:
+    found = header.get("format")
+    if found != FORMAT:
+        since = "; ".join(why for f, why in CHANGES.items() if not isinstance(found, int) or f > found)
         raise CheckpointError(
-            f"checkpoint {path} has format {header.get('format')}, this mjflock reads {FORMAT} (its networks were "
-            "trained on other input scaling); train the run again, or use the mjflock version that wrote it."
+            f"checkpoint {path} has format {found}, this mjflock reads {FORMAT} (since then: {since}); "
+            "train the run again, or use the mjflock version that wrote it."
         )
     names = [name for name, _ in _named_leaves(template)]
     if header["names"] != names:

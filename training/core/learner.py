@@ -62,8 +62,10 @@ class LearnerConfig:
     demo_batch: int = 8
     """Demonstration samples added to every online update when ``Switches.online_demo`` is on (MARLwD)."""
     demo_td: bool = True
-    """MARLwD: the demonstration samples also enter the critic's TD loss (Nair et al.); off, they feed the
-    Q-filtered BC term alone. Off, MARLwD ended at 0.808 instead of 0.752 on one CPU seed (results/README.md)."""
+    """MARLwD: the demonstration samples also join the critic's TD minibatch (Nair et al.); off, they feed
+    the Q-filtered BC term alone. Until 2026-12-15 they entered as a loss of their own, as heavy as the
+    32 online samples together, and MARLwD ended at 0.740 instead of 0.826 (3 CPU seeds each;
+    results/README.md); off, it ends at 0.835."""
 
     def validate(self) -> LearnerConfig:
         checks = [
@@ -227,7 +229,7 @@ class Learner:
         """Actor and critic losses of agent i on its own minibatch (batch leaves: (M, n, ...)).
 
         ``bc_batch`` is None when the BC term clones ``batch`` itself (pretraining); otherwise it is a
-        separate demonstration minibatch that also enters the TD loss (MARLwD).
+        separate demonstration minibatch that also joins the TD loss (MARLwD, unless ``demo_td`` is off).
         """
         c = self.cfg
 
@@ -239,11 +241,13 @@ class Learner:
         bc_y = None if bc_batch is None else target(bc_batch)
 
         def critic_loss(p):
-            td = losses.critic_td_loss(self._q(p, batch.obs, batch.action), y)
-            total = w.critic * td + w.l2 * c.alpha_critic * losses.l2_norm(p)
-            if bc_batch is not None:
-                total = total + w.demo * losses.critic_td_loss(self._q(p, bc_batch.obs, bc_batch.action), bc_y)
-            return total, td
+            q = self._q(p, batch.obs, batch.action)
+            td = losses.critic_td_loss(q, y)
+            if bc_batch is not None:  # the demonstrations join the minibatch (losses.pooled_td_loss)
+                td_loss = losses.pooled_td_loss(q, y, self._q(p, bc_batch.obs, bc_batch.action), bc_y, w.demo)
+            else:
+                td_loss = td
+            return w.critic * td_loss + w.l2 * c.alpha_critic * losses.l2_norm(p), td
 
         def actor_loss(p):
             a_i = self.actor.apply(p, batch.obs[:, i])

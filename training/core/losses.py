@@ -17,6 +17,18 @@ def td_target(reward, terminated, q_next, gamma):
     return reward + gamma * (1.0 - terminated.astype(reward.dtype)) * q_next
 
 
+def pooled_td_loss(q, y, q_demo, y_demo, w_demo):
+    """The TD loss over one minibatch of online and demonstration samples together (MARLwD, Nair et al. 2018).
+
+    Each demonstration sample counts ``w_demo`` (0 or 1) times as much as an online one: the mean
+    squared error over the ``M + w_demo * M_d`` samples, not a mean of each part added with equal
+    weight (which gave 8 demonstrations the weight of 32 online samples).
+    """
+    se = jnp.sum((q - jax.lax.stop_gradient(y)) ** 2)
+    se_demo = jnp.sum((q_demo - jax.lax.stop_gradient(y_demo)) ** 2)
+    return (se + w_demo * se_demo) / (q.size + w_demo * q_demo.size)
+
+
 def critic_td_loss(q, y):
     """Mean squared TD error; the target carries no gradient."""
     return jnp.mean((q - jax.lax.stop_gradient(y)) ** 2)
