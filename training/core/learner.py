@@ -377,7 +377,7 @@ class Learner:
         # the exploration noise and the layouts of the episodes that may start at each iteration (the
         # draw is most of a reset's cost). The sequential loop, whose latency sets the GPU time of the
         # paper's 20M iterations, then holds no layout draw: on this CPU an autoreset step at one env
-        # cost 100 us with the draw inside and 25 us without (benchmarks/iteration_latency.py).
+        # cost 100 us with the draw inside and 24 us without (benchmarks/iteration_latency_cpu.md).
         key, k_chunk = jax.random.split(ts.key)
 
         def draws(k):
