@@ -37,7 +37,7 @@ import optax
 import mjflock
 from training.core import buffer as rb
 from training.core.learner import Learner, LearnerConfig
-from training.variants import VARIANTS
+from training.variants import VARIANTS, stacked
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # run as a script or with -m
 import report  # noqa: E402
@@ -45,16 +45,7 @@ import report  # noqa: E402
 
 def _best(fn, reps: int) -> float:
     jax.block_until_ready(fn())  # compile and warm up
-    out = []
-    for _ in range(reps):
-        t = time.perf_counter()
-        jax.block_until_ready(fn())
-        out.append(time.perf_counter() - t)
-    return min(out)
-
-
-def _switches(runs: int):
-    return jax.tree.map(lambda *x: jnp.asarray(x, jnp.float32), *[VARIANTS["pwd"]] * runs)
+    return report.timed(fn, reps)[0]
 
 
 def iteration_us(env, cfg: LearnerConfig, runs: int, iterations: int, reps: int, hlo_out: str | None = None) -> float:
@@ -63,7 +54,7 @@ def iteration_us(env, cfg: LearnerConfig, runs: int, iterations: int, reps: int,
     ``hlo_out``: also write the compiled chunk's optimised HLO there (its kernels, for counting).
     """
     learner = Learner(env, cfg)
-    ts = jax.jit(jax.vmap(learner.init))(jax.vmap(jax.random.PRNGKey)(jnp.arange(runs)), _switches(runs))
+    ts = jax.jit(jax.vmap(learner.init))(jax.vmap(jax.random.PRNGKey)(jnp.arange(runs)), stacked(["pwd"] * runs))
     onl = jax.jit(jax.vmap(learner.online_chunk, in_axes=(0, None, None, None)), static_argnums=2, donate_argnums=0)
     if hlo_out:
         Path(hlo_out).write_text(onl.lower(ts, None, iterations, 10**9).compile().as_text())

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import mjflock
 from training.core.learner import Learner, LearnerConfig
 from training.demos import ensure_demos
-from training.variants import VARIANTS
+from training.variants import stacked
 
 
 def main():
@@ -36,7 +36,7 @@ def main():
     demos = d.buffer()
     learner = Learner(env, LearnerConfig(tau=args.tau, pretrain_batch_size=args.batch))
     runs = [v for v in args.variants for _ in range(args.seeds)]
-    sw = jax.tree.map(lambda *x: jnp.asarray(x, jnp.float32), *[VARIANTS[v] for v in runs])
+    sw = stacked(runs)
     ts = jax.jit(jax.vmap(learner.init))(jax.vmap(jax.random.PRNGKey)(jnp.arange(len(runs))), sw)
     pre = jax.jit(jax.vmap(learner.pretrain_chunk, in_axes=(0, None, None)), static_argnums=2)
     ev = jax.jit(jax.vmap(learner.evaluate, in_axes=(0, None, None)), static_argnums=2)

@@ -1,9 +1,23 @@
-"""What the benchmark scripts share: print a markdown report and keep it, with its raw rows, beside ``--out``."""
+"""What the benchmark scripts share: timing calls, and a markdown report kept with its raw rows beside ``--out``."""
 
 from __future__ import annotations
 
 import json
+import statistics
+import time
 from pathlib import Path
+
+import jax
+
+
+def timed(fn, reps: int) -> tuple[float, float]:
+    """Best and median seconds of ``reps`` calls of ``fn``, each waited for (``jax.block_until_ready``)."""
+    out = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        jax.block_until_ready(fn())
+        out.append(time.perf_counter() - t)
+    return min(out), statistics.median(out)
 
 
 def write(text: str, header: str, rows: list[dict], out: str | None) -> None:

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import re
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -27,25 +26,16 @@ import mjflock
 from training.core import buffer as rb
 from training.core.learner import Learner, LearnerConfig
 from training.core.runner import estimate_buffer_bytes
-from training.variants import VARIANTS
+from training.variants import VARIANTS, stacked
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # run as a script or with -m
 import report  # noqa: E402
 
 
-def _time(fn, reps):
-    out = []
-    for _ in range(reps):
-        t = time.perf_counter()
-        jax.block_until_ready(fn())
-        out.append(time.perf_counter() - t)
-    return min(out), statistics.median(out)
-
-
 def measure(env, runs: int, variants: list[str], pretrain_steps: int, iterations: int, reps: int, cfg: LearnerConfig):
     learner = Learner(env, cfg)
     names = [variants[i % len(variants)] for i in range(runs)]
-    switches = jax.tree.map(lambda *x: jnp.asarray(x, jnp.float32), *[VARIANTS[v] for v in names])
+    switches = stacked(names)
     any_demo = any(VARIANTS[v].online_demo > 0 for v in names)
     keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(runs))
     ts = jax.jit(jax.vmap(learner.init))(keys, switches)
@@ -81,8 +71,8 @@ def measure(env, runs: int, variants: list[str], pretrain_steps: int, iterations
         state["ts"], m = onl(state["ts"], online_demos, 10**9)
         return m
 
-    pre_best, pre_med = _time(run_pre, reps)
-    on_best, on_med = _time(run_onl, reps)
+    pre_best, pre_med = report.timed(run_pre, reps)
+    on_best, on_med = report.timed(run_onl, reps)
     return {
         "runs": runs, "variants": sorted(set(names)), "compile_s": compile_s, "buffer_copies": buffer_copies,
         "pretrain_update_us": 1e6 * pre_best / pretrain_steps, "pretrain_update_us_median": 1e6 * pre_med / pretrain_steps,

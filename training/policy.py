@@ -31,9 +31,9 @@ def load_policy(run_dir, seed: int = 0, variant: str | None = None):
         raise ValueError(f"{run_dir} holds runs {runs}, not variant {variant!r} with seed {seed}.")
     env = mjflock.make(cfg.arena)
     learner = Learner(env, cfg.learner)
-    from training.variants import VARIANTS
+    from training.variants import stacked
 
-    switches = jax.tree.map(lambda *x: jnp.asarray(x, jnp.float32), *[VARIANTS[v] for v, _ in runs])
+    switches = stacked([v for v, _ in runs])
     keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(len(runs)))
     template = jax.eval_shape(jax.vmap(learner.init), keys, switches)
     template = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), template)

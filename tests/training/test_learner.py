@@ -8,7 +8,7 @@ import pytest
 
 from training.core import buffer as rb
 from training.core.learner import Learner, LearnerConfig
-from training.variants import VARIANTS
+from training.variants import stacked
 
 CAPACITY = 3_001  # a size no other array of the program has
 
@@ -20,7 +20,7 @@ def test_online_chunk_writes_the_buffer_in_place(env, num_envs, updates):
                         learning_starts=8)
     learner = Learner(env, cfg)
     names = ["pwd", "marlwd"]  # MARLwD: the demonstration minibatch enters every update
-    switches = jax.tree.map(lambda *x: jnp.asarray(x, jnp.float32), *[VARIANTS[v] for v in names])
+    switches = stacked(names)
     ts = jax.eval_shape(jax.vmap(learner.init), jax.vmap(jax.random.PRNGKey)(jnp.arange(2)), switches)
     demos = rb.from_arrays(jax.tree.map(lambda x: jnp.zeros((50,) + x.shape, x.dtype), learner.example))
     chunk = jax.jit(jax.vmap(learner.online_chunk, in_axes=(0, None, None, None)), static_argnums=2, donate_argnums=0)

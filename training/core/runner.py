@@ -167,14 +167,14 @@ class Program:
     """Train ``config.variants`` × ``config.num_seeds`` runs in one vmapped program."""
 
     def __init__(self, config: RunConfig):
-        from training.variants import VARIANTS
+        from training.variants import VARIANTS, stacked
 
         self.cfg = config.validate()
         self.env = mjflock.make(config.arena)
         self.learner = Learner(self.env, config.learner)
         self.runs = [(v, config.seed + s) for v in config.variants for s in range(config.num_seeds)]
         sw = [VARIANTS[v] for v, _ in self.runs]
-        self.switches = jax.tree.map(lambda *x: jnp.asarray(x, jnp.float32), *sw)
+        self.switches = stacked([v for v, _ in self.runs])
         self.any_pretrain = any(s.pretrain > 0 for s in sw) and config.protocol.pretrain_steps > 0
         self.any_online_demo = any(s.online_demo > 0 for s in sw)
         self.needs_demos = self.any_pretrain or self.any_online_demo
