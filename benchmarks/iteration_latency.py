@@ -8,11 +8,12 @@ script times, for one run (and optionally 10 and 60 vmapped runs):
 * its parts, each in its own ``lax.scan``: the env step with the next layout drawn beforehand
   (what the training loop runs), the env step drawing its layout inside (``step_autoreset``, what the
   loop ran before), and one update of every agent on a minibatch of a full buffer;
-* a candidate for the update, measured only here: Adam over raveled parameters (``optax.flatten``);
+* the update again, kept or dropped by a traced flag as the loop makes it (``training.core.optim``);
+* the iteration without updates: env step, buffer write and minibatch gather;
 * ``k envs``: ``num_envs = updates_per_iteration = k``, the paper's one update per transition with
   k transitions per iteration (not the paper's protocol: the acting policy lags up to k updates);
   read its "per transition" column;
-* ``--baseline DIR``: the same iteration from an older checkout of the package (a subprocess running
+* ``--baseline DIR`` (repeatable): the same iteration from an older checkout of the package (a subprocess running
   that checkout's ``benchmarks/train_throughput.py``), for a ratio measured in the same call;
 * ``--xla-flags "FLAGS" ...``: the iteration again in a subprocess per value of ``XLA_FLAGS``.
 
@@ -22,6 +23,7 @@ script times, for one run (and optionally 10 and 60 vmapped runs):
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import subprocess
@@ -32,7 +34,6 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
-import optax
 
 import mjflock
 from training.core import buffer as rb
@@ -90,15 +91,13 @@ def env_parts_us(env, steps: int, reps: int) -> dict[str, float]:
             "env step, layout drawn inside (before this change)": 1e6 * _best(lambda: drawn_inside(state0), reps) / steps}
 
 
-def update_us(env, cfg: LearnerConfig, steps: int, reps: int, flat_adam: bool = False) -> float:
+def update_us(env, cfg: LearnerConfig, steps: int, reps: int, flagged: bool = False) -> float:
     """µs per update of every agent (sample a minibatch of a full buffer, actor and critic steps, targets).
 
-    ``flat_adam``: a candidate, measured only here: Adam over each network's parameters raveled into
-    one vector (``optax.flatten``), a few large elementwise kernels instead of one set per layer.
+    ``flagged``: each update kept or dropped by a traced flag, as the online loop makes them
+    (``training.core.optim`` says how that once cost two copies per parameter).
     """
     learner = Learner(env, cfg)
-    if flat_adam:
-        learner.opt = optax.flatten(optax.adam(cfg.lr))
     ts = learner.init(jax.random.PRNGKey(0), VARIANTS["pwd"])
     k = jax.random.PRNGKey(1)
     buffer = rb.from_arrays(jax.tree.map(lambda x: jax.random.uniform(k, (cfg.buffer_size,) + x.shape).astype(x.dtype),
@@ -106,12 +105,13 @@ def update_us(env, cfg: LearnerConfig, steps: int, reps: int, flat_adam: bool = 
     w = learner.weights(ts.switches, "online")
 
     @jax.jit
-    def run(nets):
+    def run(nets, keep):
         def body(nets, i):
-            return learner.update(nets, *learner.sample(buffer, None, jax.random.fold_in(k, i)), w)[0], None
+            batch = learner.sample(buffer, None, jax.random.fold_in(k, i))
+            return learner.update(nets, *batch, w, keep if flagged else True)[0], None
         return jax.lax.scan(body, nets, jnp.arange(steps))[0]
 
-    return 1e6 * _best(lambda: run(ts.nets), reps) / steps
+    return 1e6 * _best(lambda: run(ts.nets, jnp.bool_(True)), reps) / steps
 
 
 def baseline_us(directory: str, iterations: int, reps: int) -> float:
@@ -143,9 +143,12 @@ def main():
     ap.add_argument("--reps", type=int, default=3, help="timed chunks per row (the best is kept)")
     ap.add_argument("--runs", type=int, nargs="*", default=[], help="also time this many vmapped runs (e.g. 10 60)")
     ap.add_argument("--k-envs", type=int, nargs="*", default=[4, 16])
-    ap.add_argument("--baseline", type=str, default=None, help="an older checkout (a folder with mjflock/ and training/)")
+    ap.add_argument("--baseline", type=str, action="append", default=[],
+                    help="repeat: an older checkout (a folder with mjflock/ and training/), timed in a subprocess")
     ap.add_argument("--xla-flags", type=str, action="append", default=[], help="repeat: one subprocess per value")
     ap.add_argument("--only-iteration", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--only-flags", action="store_true",
+                    help="time the iteration and the --xla-flags rows only (a second call on a GPU)")
     ap.add_argument("--hlo-out", type=str, default=None, help="write the 1-run chunk's compiled HLO to this file")
     ap.add_argument("--out", type=str, default=None)
     args = ap.parse_args()
@@ -156,36 +159,43 @@ def main():
         return
     rows = []
 
-    def row(what, us, transitions=1, runs=1):
-        rows.append({"what": what, "runs": runs, "us": us, "us_per_transition": us / transitions})
-        print(f"{what}: {us:.0f} µs", flush=True)
-
-    base = iteration_us(env, paper, 1, args.iterations, args.reps, args.hlo_out)
-    row("iteration (1 env, 1 update per agent)", base)
-    for r in args.runs:
-        row(f"iteration, {r} runs vmapped", iteration_us(env, paper, r, args.iterations, args.reps), runs=r)
-    for what, us in env_parts_us(env, args.iterations, args.reps).items():
-        row(what, us)
-    row("update of 3 actors and 3 critics (sample included)", update_us(env, paper, args.iterations, args.reps))
-    row("update, candidate: Adam on raveled parameters (optax.flatten)",
-        update_us(env, paper, args.iterations, args.reps, flat_adam=True))
-    for k in args.k_envs:
-        cfg = LearnerConfig(learning_starts=32, num_envs=k, updates_per_iteration=k)
-        us = iteration_us(env, cfg, 1, max(args.iterations // k, 50), args.reps)
-        row(f"iteration, {k} envs and {k} updates per agent", us, transitions=k)
-    if args.baseline:
-        row(f"iteration, baseline checkout {args.baseline}", baseline_us(args.baseline, args.iterations, args.reps))
-    for flags in args.xla_flags:
-        row(f"iteration, XLA_FLAGS={flags}", flagged_us(flags, args.iterations, args.reps))
     dev = jax.devices()[0]
     header = (f"device: {dev.platform} {dev.device_kind}; jax {jax.__version__}; {time.strftime('%Y-%m-%d')}\n"
               f"command: python benchmarks/iteration_latency.py {' '.join(sys.argv[1:])}")
-    lines = [header, "", "| what | runs | µs per iteration | µs per transition | vs the iteration row |",
-             "| --- | --- | --- | --- | --- |"]
-    for r in rows:
-        per = r["us_per_transition"]
-        lines.append(f"| {r['what']} | {r['runs']} | {r['us']:.0f} | {per:.0f} | {per / base:.2f} |")
-    report.write("\n".join(lines), header, rows, args.out)
+
+    def table():
+        lines = [header, "", "| what | runs | µs per iteration | µs per transition | vs the iteration row |",
+                 "| --- | --- | --- | --- | --- |"]
+        for r in rows:
+            per = r["us_per_transition"]
+            lines.append(f"| {r['what']} | {r['runs']} | {r['us']:.0f} | {per:.0f} | {per / rows[0]['us']:.2f} |")
+        return "\n".join(lines)
+
+    def row(what, us, transitions=1, runs=1):
+        rows.append({"what": what, "runs": runs, "us": us, "us_per_transition": us / transitions})
+        print(f"{what}: {us:.0f} µs", flush=True)
+        report.write(table(), header, rows, args.out, quiet=True)  # each row kept at once: a GPU call may be cut off
+
+    row("iteration (1 env, 1 update per agent)", iteration_us(env, paper, 1, args.iterations, args.reps, args.hlo_out))
+    if not args.only_flags:
+        for r in args.runs:
+            row(f"iteration, {r} runs vmapped", iteration_us(env, paper, r, args.iterations, args.reps), runs=r)
+        for what, us in env_parts_us(env, args.iterations, args.reps).items():
+            row(what, us)
+        row("iteration, no updates (env step, buffer write, minibatch gather)",
+            iteration_us(env, dataclasses.replace(paper, updates_per_iteration=0), 1, args.iterations, args.reps))
+        row("update of 3 actors and 3 critics (sample included)", update_us(env, paper, args.iterations, args.reps))
+        row("update, kept or dropped by a traced flag (as in the loop)",
+            update_us(env, paper, args.iterations, args.reps, flagged=True))
+        for k in args.k_envs:
+            cfg = LearnerConfig(learning_starts=32, num_envs=k, updates_per_iteration=k)
+            us = iteration_us(env, cfg, 1, max(args.iterations // k, 50), args.reps)
+            row(f"iteration, {k} envs and {k} updates per agent", us, transitions=k)
+        for base in args.baseline:
+            row(f"iteration, baseline checkout {base}", baseline_us(base, args.iterations, args.reps))
+    for flags in args.xla_flags:
+        row(f"iteration, XLA_FLAGS={flags}", flagged_us(flags, args.iterations, args.reps))
+    report.write(table(), header, rows, args.out)
 
 
 if __name__ == "__main__":

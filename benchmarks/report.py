@@ -20,9 +20,10 @@ def timed(fn, reps: int) -> tuple[float, float]:
     return min(out), statistics.median(out)
 
 
-def write(text: str, header: str, rows: list[dict], out: str | None) -> None:
-    """Print ``text``; with ``out``, write ``{"header", "rows"}`` as JSON there and ``text`` as .md beside it."""
-    print(text)
+def write(text: str, header: str, rows: list[dict], out: str | None, quiet: bool = False) -> None:
+    """Print ``text`` unless ``quiet``; with ``out``, write {"header", "rows"} as JSON there, ``text`` as .md beside it."""
+    if not quiet:
+        print(text)
     if out:
         Path(out).write_text(json.dumps({"header": header, "rows": rows}, indent=2))
         Path(out).with_suffix(".md").write_text(text + "\n")

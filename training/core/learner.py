@@ -9,17 +9,17 @@ whole comparison. Each chunk is a ``lax.scan``; the host only logs and checkpoin
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 from flax import struct
 
 from mjflock.env import FlockEnv, Params, action_from_force, force_vector
 from training.core import buffer as rb
-from training.core import losses
+from training.core import losses, optim
 from training.core.evaluate import rollout_metrics
 from training.core.networks import Actor, Critic, init_agents
 
@@ -154,7 +154,7 @@ class Learner:
         self.n = env.num_agents
         self.actor = Actor(tuple(config.hidden), env.action_size)
         self.critic = Critic(tuple(config.hidden))
-        self.opt = optax.adam(config.lr)
+        self.opt = optim.init(config.lr)  # the state's maker; optim.step makes the steps
         self.beta_form = 1 if config.beta_form == "td3bc" else 0
         o, n = env.obs_size, env.num_agents
         # Fixed input scaling (ours; the paper is silent), each group by the length it matters at: the
@@ -290,28 +290,26 @@ class Learner:
             return batch, None
         return batch, self._scaled(rb.sample(bc_source, k_d, lead + (self.n, self.cfg.demo_batch)))
 
-    def update(self, nets: Nets, batch: rb.Transition, bc_batch: rb.Transition | None, w: Weights):
+    def update(self, nets: Nets, batch: rb.Transition, bc_batch: rb.Transition | None, w: Weights, keep=True):
         """One update of every agent's actor and critic, each on its own minibatch, then soft targets.
 
         ``bc_batch`` None: the BC term clones the minibatch itself (pretraining). Otherwise it is a
         demonstration minibatch (MARLwD's online phase). Batches come from :meth:`sample`.
+        ``keep`` (a traced bool): where false, the networks come back unchanged (``optim`` says why the
+        step selects its own results rather than this method selecting between old and new networks).
         """
         ga, gc, metrics = jax.vmap(self._agent_losses, in_axes=(0, 0, 0, 0, 0, None, 0, None))(
             jnp.arange(self.n), nets.actor, nets.critic, batch, bc_batch, nets.target_actor, nets.target_critic, w)
-        ua, actor_opt = jax.vmap(self.opt.update)(ga, nets.actor_opt, nets.actor)
-        uc, critic_opt = jax.vmap(self.opt.update)(gc, nets.critic_opt, nets.critic)
-        actor = optax.apply_updates(nets.actor, ua)
-        critic = optax.apply_updates(nets.critic, uc)
+        keep = jnp.asarray(keep, bool)
+        step = jax.vmap(functools.partial(optim.step, lr=self.cfg.lr), in_axes=(0, 0, 0, None))
+        actor, actor_opt = step(ga, nets.actor_opt, nets.actor, keep)
+        critic, critic_opt = step(gc, nets.critic_opt, nets.critic, keep)
         tau = self.cfg.tau
-        soft = lambda t, s: jax.tree.map(lambda a, b: (1 - tau) * a + tau * b, t, s)  # noqa: E731
         new = Nets(actor=actor, critic=critic, actor_opt=actor_opt, critic_opt=critic_opt,
-                   target_actor=soft(nets.target_actor, actor), target_critic=soft(nets.target_critic, critic),
-                   updates=nets.updates + 1)
+                   target_actor=optim.soft_update(nets.target_actor, actor, keep, tau),
+                   target_critic=optim.soft_update(nets.target_critic, critic, keep, tau),
+                   updates=nets.updates + keep.astype(jnp.int32))
         return new, jax.tree.map(jnp.mean, metrics)
-
-    @staticmethod
-    def _select(flag, new, old):
-        return jax.tree.map(lambda a, b: jnp.where(flag, a, b), new, old)
 
     # ---------------------------------------------------------------- phases
     @staticmethod
@@ -333,9 +331,9 @@ class Learner:
 
         def body(ts, _):
             key, k = jax.random.split(ts.key)
-            nets, metrics = self.update(ts.nets, *self.sample(demos, None, k, self.cfg.pretrain_batch_size), w)
             on = s.pretrain > 0
-            return ts.replace(key=key, nets=self._select(on, nets, ts.nets),
+            nets, metrics = self.update(ts.nets, *self.sample(demos, None, k, self.cfg.pretrain_batch_size), w, on)
+            return ts.replace(key=key, nets=nets,
                               pretrain_steps=ts.pretrain_steps + on.astype(jnp.int32)), metrics
 
         ts, metrics = jax.lax.scan(body, ts, None, length=steps)
@@ -356,11 +354,9 @@ class Learner:
             shapes = jax.eval_shape(lambda: self.update(nets, *jax.tree.map(lambda x: x[0], batches), w)[1])
             return nets, jax.tree.map(lambda m: jnp.zeros(m.shape, m.dtype), shapes)
         if k == 1:
-            updated, met = self.update(nets, *jax.tree.map(lambda x: x[0], batches), w)
-        else:
-            updated, met = jax.lax.scan(lambda nets, b: self.update(nets, *b, w), nets, batches)
-            met = jax.tree.map(lambda m: jnp.mean(m, axis=0), met)
-        return self._select(learn, updated, nets), met
+            return self.update(nets, *jax.tree.map(lambda x: x[0], batches), w, learn)
+        nets, met = jax.lax.scan(lambda nets, b: self.update(nets, *b, w, learn), nets, batches)
+        return nets, jax.tree.map(lambda m: jnp.mean(m, axis=0), met)
 
     def online_chunk(self, ts: TrainState, demos: rb.BufferState | None, iterations: int, total_episodes):
         """``iterations`` online iterations (Algorithm 1, second loop); a run stops at ``total_episodes``.
