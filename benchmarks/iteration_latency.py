@@ -6,8 +6,10 @@ script times, for one run (and optionally 10 and 60 vmapped runs):
 
 * ``iteration``: one online iteration of ``Learner.online_chunk``, as training runs it;
 * its parts, each in its own ``lax.scan``: the env step with the next layout drawn beforehand
-  (what the training loop runs), the env step drawing its layout inside (``step_autoreset``, what the
-  loop ran before), and one update of every agent on a minibatch of a full buffer;
+  (what the training loop runs), the same with MJX's dense mass matrix (a Cholesky and two triangular
+  solves per step, what the env used before it asked for the sparse one), the env step drawing its
+  layout inside (``step_autoreset``, what the loop ran before e9e8f26), and one update of every agent on
+  a minibatch of a full buffer;
 * the update again, kept or dropped by a traced flag as the loop makes it (``training.core.optim``);
 * the iteration without updates: env step, buffer write and minibatch gather;
 * ``k envs``: ``num_envs = updates_per_iteration = k``, the paper's one update per transition with
@@ -44,13 +46,19 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # run as a script or w
 import report  # noqa: E402
 
 
-def _best(fn, reps: int) -> float:
-    jax.block_until_ready(fn())  # compile and warm up
-    return report.timed(fn, reps)[0]
+def _ready(fn, divisor: int):
+    """A timer: ``fn`` compiled and warmed up, and what one call's seconds are divided by (then x 1e6)."""
+    jax.block_until_ready(fn())
+    return fn, divisor
 
 
-def iteration_us(env, cfg: LearnerConfig, runs: int, iterations: int, reps: int, hlo_out: str | None = None) -> float:
-    """µs per online iteration of ``runs`` vmapped PwD-MARL runs, every iteration making its updates.
+def best_us(timer, reps: int) -> float:
+    fn, divisor = timer
+    return 1e6 * report.timed(fn, reps)[0] / divisor
+
+
+def iteration_timer(env, cfg: LearnerConfig, runs: int, iterations: int, hlo_out: str | None = None):
+    """Times online iterations of ``runs`` vmapped PwD-MARL runs, every iteration making its updates.
 
     ``hlo_out``: also write the compiled chunk's optimised HLO there (its kernels, for counting).
     """
@@ -58,7 +66,11 @@ def iteration_us(env, cfg: LearnerConfig, runs: int, iterations: int, reps: int,
     ts = jax.jit(jax.vmap(learner.init))(jax.vmap(jax.random.PRNGKey)(jnp.arange(runs)), stacked(["pwd"] * runs))
     onl = jax.jit(jax.vmap(learner.online_chunk, in_axes=(0, None, None, None)), static_argnums=2, donate_argnums=0)
     if hlo_out:
-        Path(hlo_out).write_text(onl.lower(ts, None, iterations, 10**9).compile().as_text())
+        hlo = onl.lower(ts, None, iterations, 10**9).compile().as_text()
+        Path(hlo_out).write_text(hlo)
+        ops = report.loop_body_ops(hlo, cfg.buffer_size)
+        Path(hlo_out).with_suffix(".ops.json").write_text(json.dumps(dict(ops.most_common()), indent=1))
+        print(f"loop body: {sum(ops.values())} instructions: {dict(ops.most_common(12))}", flush=True)
     ts, _ = onl(ts, None, max(iterations, cfg.learning_starts // cfg.num_envs + 1), 10**9)  # past learning_starts
     state = {"ts": ts}
 
@@ -66,33 +78,45 @@ def iteration_us(env, cfg: LearnerConfig, runs: int, iterations: int, reps: int,
         state["ts"], m = onl(state["ts"], None, iterations, 10**9)
         return m
 
-    return 1e6 * _best(run, reps) / iterations
+    return _ready(run, iterations)
 
 
-def env_parts_us(env, steps: int, reps: int) -> dict[str, float]:
-    """µs per env step at one env inside a scan: layout drawn beforehand vs drawn inside the step."""
+def dense_env():
+    """The default arena with MJX's dense mass matrix (what ``FlockEnv`` used before asking for the sparse one)."""
+    xml = (Path(mjflock.__file__).resolve().parent.parent / "assets" / "flocking.xml").read_text()
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "flocking_dense.xml"
+        path.write_text(xml.replace('integrator="Euler"', 'integrator="Euler" jacobian="dense"'))
+        return mjflock.make(path)
+
+
+def env_part_timers(env, steps: int) -> dict:
+    """µs per env step at one env inside a scan: layout drawn beforehand vs inside the step; dense M."""
     params = env.default_params
     key = jax.random.PRNGKey(0)
     state0 = env.reset_batch(key, 1)
     keys = jax.random.split(key, steps)
     act = jax.random.uniform(key, (steps, 1, env.num_agents, 2), minval=-1, maxval=1)
     layouts = jax.vmap(lambda k: jax.vmap(env.draw, in_axes=(0, None))(k[None], params))(keys)
-    step_from = jax.vmap(env.step_autoreset_from, in_axes=(0, 0, 0, None))
 
-    @jax.jit
-    def drawn_before(s):
-        return jax.lax.scan(lambda s, x: (step_from(x[0], s, x[1], params)[0], None), s, (layouts, act))[0]
+    def drawn_before(e):
+        step_from = jax.vmap(e.step_autoreset_from, in_axes=(0, 0, 0, None))
+        body = lambda s, x: (step_from(x[0], s, x[1], params)[0], None)  # noqa: E731
+        return jax.jit(lambda s: jax.lax.scan(body, s, (layouts, act))[0])
 
     @jax.jit
     def drawn_inside(s):
         return jax.lax.scan(lambda s, x: (env.step_autoreset_batch(x[0], s, x[1], params)[0], None), s, (keys, act))[0]
 
-    return {"env step, layout drawn beforehand": 1e6 * _best(lambda: drawn_before(state0), reps) / steps,
-            "env step, layout drawn inside (before this change)": 1e6 * _best(lambda: drawn_inside(state0), reps) / steps}
+    sparse, dense = drawn_before(env), drawn_before(dense_env())
+    return {"env step, layout drawn beforehand": _ready(lambda: sparse(state0), steps),
+            "env step, layout drawn beforehand, dense mass matrix (before this change)":
+                _ready(lambda: dense(state0), steps),
+            "env step, layout drawn inside (before e9e8f26)": _ready(lambda: drawn_inside(state0), steps)}
 
 
-def update_us(env, cfg: LearnerConfig, steps: int, reps: int, flagged: bool = False) -> float:
-    """µs per update of every agent (sample a minibatch of a full buffer, actor and critic steps, targets).
+def update_timer(env, cfg: LearnerConfig, steps: int, flagged: bool = False):
+    """Times updates of every agent (sample a minibatch of a full buffer, actor and critic steps, targets).
 
     ``flagged``: each update kept or dropped by a traced flag, as the online loop makes them
     (``training.core.optim`` says how that once cost two copies per parameter).
@@ -111,7 +135,7 @@ def update_us(env, cfg: LearnerConfig, steps: int, reps: int, flagged: bool = Fa
             return learner.update(nets, *batch, w, keep if flagged else True)[0], None
         return jax.lax.scan(body, nets, jnp.arange(steps))[0]
 
-    return 1e6 * _best(lambda: run(ts.nets, jnp.bool_(True)), reps) / steps
+    return _ready(lambda: run(ts.nets, jnp.bool_(True)), steps)
 
 
 def baseline_us(directory: str, iterations: int, reps: int) -> float:
@@ -149,13 +173,14 @@ def main():
     ap.add_argument("--only-iteration", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--only-flags", action="store_true",
                     help="time the iteration and the --xla-flags rows only (a second call on a GPU)")
-    ap.add_argument("--hlo-out", type=str, default=None, help="write the 1-run chunk's compiled HLO to this file")
+    ap.add_argument("--hlo-out", type=str, default=None,
+                    help="write the 1-run chunk's compiled HLO to this file, its loop body's instructions by kind beside it")
     ap.add_argument("--out", type=str, default=None)
     args = ap.parse_args()
     env = mjflock.make("flocking")
     paper = LearnerConfig(learning_starts=32)  # the paper preset's sizes: 1 env, 1 update per transition
     if args.only_iteration:
-        print(iteration_us(env, paper, 1, args.iterations, args.reps))
+        print(best_us(iteration_timer(env, paper, 1, args.iterations), args.reps))
         return
     rows = []
 
@@ -172,29 +197,43 @@ def main():
         return "\n".join(lines)
 
     def row(what, us, transitions=1, runs=1):
-        rows.append({"what": what, "runs": runs, "us": us, "us_per_transition": us / transitions})
+        for r in rows:
+            if r["what"] == what:  # a later round of the same row: keep the best
+                if us < r["us"]:
+                    r.update(us=us, us_per_transition=us / transitions)
+                break
+        else:
+            rows.append({"what": what, "runs": runs, "us": us, "us_per_transition": us / transitions})
         print(f"{what}: {us:.0f} µs", flush=True)
         report.write(table(), header, rows, args.out, quiet=True)  # each row kept at once: a GPU call may be cut off
 
-    row("iteration (1 env, 1 update per agent)", iteration_us(env, paper, 1, args.iterations, args.reps, args.hlo_out))
+    # In-process rows are compiled first, then timed round-robin (one chunk of each per round, the best
+    # kept), so that a slow spell of a shared machine falls on every row alike rather than on a few.
+    timers = [("iteration (1 env, 1 update per agent)", iteration_timer(env, paper, 1, args.iterations, args.hlo_out), 1, 1)]
     if not args.only_flags:
         for r in args.runs:
-            row(f"iteration, {r} runs vmapped", iteration_us(env, paper, r, args.iterations, args.reps), runs=r)
-        for what, us in env_parts_us(env, args.iterations, args.reps).items():
-            row(what, us)
-        row("iteration, no updates (env step, buffer write, minibatch gather)",
-            iteration_us(env, dataclasses.replace(paper, updates_per_iteration=0), 1, args.iterations, args.reps))
-        row("update of 3 actors and 3 critics (sample included)", update_us(env, paper, args.iterations, args.reps))
-        row("update, kept or dropped by a traced flag (as in the loop)",
-            update_us(env, paper, args.iterations, args.reps, flagged=True))
+            timers.append((f"iteration, {r} runs vmapped", iteration_timer(env, paper, r, args.iterations), 1, r))
+        timers += [(what, t, 1, 1) for what, t in env_part_timers(env, args.iterations).items()]
+        timers.append(("iteration, no updates (env step, buffer write, minibatch gather)",
+                       iteration_timer(env, dataclasses.replace(paper, updates_per_iteration=0), 1, args.iterations), 1, 1))
+        timers.append(("update of 3 actors and 3 critics (sample included)",
+                       update_timer(env, paper, args.iterations), 1, 1))
+        timers.append(("update, kept or dropped by a traced flag (as in the loop)",
+                       update_timer(env, paper, args.iterations, flagged=True), 1, 1))
         for k in args.k_envs:
             cfg = LearnerConfig(learning_starts=32, num_envs=k, updates_per_iteration=k)
-            us = iteration_us(env, cfg, 1, max(args.iterations // k, 50), args.reps)
-            row(f"iteration, {k} envs and {k} updates per agent", us, transitions=k)
+            timers.append((f"iteration, {k} envs and {k} updates per agent",
+                           iteration_timer(env, cfg, 1, max(args.iterations // k, 50)), k, 1))
+    for _ in range(args.reps):
+        for what, timer, transitions, runs in timers:
+            row(what, best_us(timer, 1), transitions, runs)
+    if not args.only_flags:
         for base in args.baseline:
             row(f"iteration, baseline checkout {base}", baseline_us(base, args.iterations, args.reps))
     for flags in args.xla_flags:
         row(f"iteration, XLA_FLAGS={flags}", flagged_us(flags, args.iterations, args.reps))
+    if args.baseline or args.xla_flags:  # the iteration once more, after the subprocesses: the machine's drift
+        row("iteration again, after the subprocess rows", best_us(timers[0][1], args.reps))
     report.write(table(), header, rows, args.out)
 
 

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import collections
 import json
+import re
 import statistics
 import time
 from pathlib import Path
@@ -27,3 +29,46 @@ def write(text: str, header: str, rows: list[dict], out: str | None, quiet: bool
     if out:
         Path(out).write_text(json.dumps({"header": header, "rows": rows}, indent=2))
         Path(out).with_suffix(".md").write_text(text + "\n")
+
+
+_SKIP = {"parameter", "get-tuple-element", "tuple", "constant", "bitcast"}
+
+
+def loop_body_ops(hlo: str, carry_dim: int) -> collections.Counter:
+    """The instructions of a compiled program's main loop body by kind: what an iteration launches.
+
+    The main loop is the ``while`` whose carry has an array with a dimension of ``carry_dim`` (the replay
+    buffer's capacity, say). Custom calls count by target (``__cublas$gemm`` on a GPU), loops and
+    conditionals nested in the body count with their own bodies' instructions under ``nested ...``.
+    """
+    comps, cur = {}, None
+    for line in hlo.splitlines():
+        head = re.match(r"^(?:ENTRY )?%?([\w.\-]+) ", line)
+        if head and line.rstrip().endswith("{"):
+            cur = comps.setdefault(head.group(1), [])
+        elif cur is not None:
+            cur.append(line)
+    dim = re.compile(rf"[\[,]{carry_dim}[,\]]")
+    bodies = [re.search(r"body=%?([\w.\-]+)", line).group(1) for lines in comps.values() for line in lines
+              if " while(" in line and dim.search(line.split(" while(")[0])]
+    counts: collections.Counter = collections.Counter()
+
+    def visit(name, prefix):
+        for line in comps.get(name, []):
+            m = re.match(r"\s*(?:ROOT )?%[\w.\-]+ = .*? ([a-z][\w\-]*)\(", line)
+            if not m or m.group(1) in _SKIP:
+                continue
+            op = m.group(1)
+            if op == "custom-call":
+                target = re.search(r'custom_call_target="([^"]+)"', line)
+                op = f"custom-call {target.group(1) if target else '?'}"
+            counts[prefix + op] += 1
+            for sub in re.findall(r"(?:body|true_computation|false_computation)=%?([\w.\-]+)", line):
+                visit(sub, "nested ")
+            for group in re.findall(r"branch_computations=\{([^}]*)\}", line):
+                for sub in re.findall(r"%?([\w.\-]+)", group):
+                    visit(sub, "nested ")
+
+    for body in bodies[-1:]:  # the outermost such loop is printed last
+        visit(body, "")
+    return counts

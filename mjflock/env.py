@@ -177,6 +177,12 @@ class FlockEnv:
         m = copy.copy(arena.model)
         # Collisions end the episode and are detected geometrically: contact forces are never needed.
         m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+        # A sparse mass matrix unless the MJCF asks otherwise: MJX's dense one (its default below 60 dofs)
+        # factorises and solves M with LAPACK/cuSOLVER calls every step (a Cholesky and two triangular
+        # solves), where the agents' slide-joint chains, two deep, need a few elementwise ops. The same
+        # states to the bit (tests/mjflock/test_env.py); benchmarks/iteration_latency.py times both.
+        if m.opt.jacobian == mujoco.mjtJacobian.mjJAC_AUTO:
+            m.opt.jacobian = mujoco.mjtJacobian.mjJAC_SPARSE
         self._mjx_model = mjx.put_model(m)
         self._data0 = mjx.make_data(self._mjx_model)
         a = arena

@@ -1,6 +1,8 @@
 """The environment's contract: shapes, determinism, layouts, termination vs truncation."""
 
 import dataclasses
+import re
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -180,3 +182,28 @@ def test_batched_autoreset_resets_only_ended_envs_with_the_same_result(env):
     assert int(a[2].sum()) > 0
     for x, y in zip(a, b, strict=True):
         np.testing.assert_allclose(np.asarray(x, np.float64), np.asarray(y, np.float64), atol=1e-5)
+
+
+def test_mass_matrix_sparse_by_default_same_trajectory_as_dense(env, jit_reset, jit_step, tmp_path):
+    """MJX's default dense M costs a Cholesky and two triangular solves per step (LAPACK here, cuSOLVER on a
+    GPU); the env asks for the sparse one unless the MJCF names one, and the states agree bit for bit."""
+    xml = (Path(mjflock.__file__).resolve().parent.parent / "assets" / "flocking.xml").read_text()
+    assert 'integrator="Euler"' in xml
+    path = tmp_path / "dense.xml"
+    path.write_text(xml.replace('integrator="Euler"', 'integrator="Euler" jacobian="dense"'))
+    dense = mjflock.make(path)
+    dense_step = jax.jit(dense.step)
+    s = d = jit_reset(jax.random.PRNGKey(5))
+    for t in range(20):
+        a = jax.random.uniform(jax.random.PRNGKey(t), (3, 2), minval=-1, maxval=1)
+        s, o = jit_step(s, a)
+        d, od = dense_step(d, a)
+        np.testing.assert_array_equal(o.obs, od.obs)
+    np.testing.assert_array_equal(s.qpos, d.qpos)
+
+    def solver_calls(e):
+        hlo = jax.jit(e.step).lower(s, a).compile().as_text()
+        return re.findall(r'custom_call_target="[^"]*(?:potrf|trsm|cholesky)[^"]*"', hlo)
+
+    assert not solver_calls(env)
+    assert solver_calls(dense)  # the check can see them

@@ -7,9 +7,9 @@ the new and the old networks, the step made XLA copy two of each parameter's thr
 parameter, ``mu``, ``nu``) every iteration: the parameter's new value was computed from the *unselected*
 new ``mu`` and ``nu``, which therefore had to outlive the in-place write of the selected ones. On this
 CPU that was 39 extra copies in the loop body of a scanned update (76 against 37 unflagged) and 88
-copies against 50 in the compiled online loop's body; the paper-preset iteration went from 1,117 to
-973 µs (``benchmarks/iteration_latency_cpu.md``). Here every result is selected as soon as it is made
-and everything after reads the selected value, so each buffer is read before it is overwritten.
+copies against 50 in the compiled online loop's body (``benchmarks/iteration_latency.py`` times the
+flagged update beside the plain one). Here every result is selected as soon as it is made and
+everything after reads the selected value, so each buffer is read before it is overwritten.
 
 Where ``keep`` holds, every number equals ``optax.adam(lr)``'s to the last bit (``tests/training/
 test_optim.py``); the state is optax's own, ``(ScaleByAdamState(count, mu, nu), EmptyState())``, made by
