@@ -83,7 +83,7 @@ def iteration_timer(env, cfg: LearnerConfig, runs: int, iterations: int, hlo_out
 
 def dense_env():
     """The default arena with MJX's dense mass matrix (what ``FlockEnv`` used before asking for the sparse one)."""
-    xml = (Path(mjflock.__file__).resolve().parent.parent / "assets" / "flocking.xml").read_text()
+    xml = (mjflock.ASSETS / "flocking.xml").read_text()
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "flocking_dense.xml"
         path.write_text(xml.replace('integrator="Euler"', 'integrator="Euler" jacobian="dense"'))

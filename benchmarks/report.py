@@ -11,6 +11,8 @@ from pathlib import Path
 
 import jax
 
+from training.core.hlo import has_dim
+
 
 def timed(fn, reps: int) -> tuple[float, float]:
     """Best and median seconds of ``reps`` calls of ``fn``, each waited for (``jax.block_until_ready``)."""
@@ -48,7 +50,7 @@ def loop_body_ops(hlo: str, carry_dim: int) -> collections.Counter:
             cur = comps.setdefault(head.group(1), [])
         elif cur is not None:
             cur.append(line)
-    dim = re.compile(rf"[\[,]{carry_dim}[,\]]")
+    dim = has_dim(carry_dim)
     bodies = [re.search(r"body=%?([\w.\-]+)", line).group(1) for lines in comps.values() for line in lines
               if " while(" in line and dim.search(line.split(" while(")[0])]
     counts: collections.Counter = collections.Counter()

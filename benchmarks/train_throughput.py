@@ -13,7 +13,6 @@ Prints a markdown table; ``--out`` also writes JSON and the table next to it.
 from __future__ import annotations
 
 import argparse
-import re
 import sys
 import time
 from pathlib import Path
@@ -24,6 +23,7 @@ import mujoco
 
 import mjflock
 from training.core import buffer as rb
+from training.core.hlo import copies_with_dim
 from training.core.learner import Learner, LearnerConfig
 from training.core.runner import estimate_buffer_bytes
 from training.variants import VARIANTS, stacked
@@ -53,9 +53,7 @@ def measure(env, runs: int, variants: list[str], pretrain_steps: int, iterations
     compile_s = time.perf_counter() - t0
     # A regression check of the compiled program: XLA must write the replay buffer in place, not copy
     # it every iteration (learner.online_chunk says how that was once the case).
-    big = re.compile(rf"[\[,]{cfg.buffer_size}[,\]]")
-    buffer_copies = sum(1 for line in onl.as_text().splitlines()
-                        if " copy(" in line and big.search(line.split(" copy(")[0]))
+    buffer_copies = len(copies_with_dim(onl.as_text(), cfg.buffer_size))
     # Fill the buffer past learning_starts so that every timed iteration makes its updates.
     ts, _ = pre(ts, demos)
     for _ in range(2):

@@ -2,7 +2,6 @@
 
 import dataclasses
 import re
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -187,7 +186,7 @@ def test_batched_autoreset_resets_only_ended_envs_with_the_same_result(env):
 def test_mass_matrix_sparse_by_default_same_trajectory_as_dense(env, jit_reset, jit_step, tmp_path):
     """MJX's default dense M costs a Cholesky and two triangular solves per step (LAPACK here, cuSOLVER on a
     GPU); the env asks for the sparse one unless the MJCF names one, and the states agree bit for bit."""
-    xml = (Path(mjflock.__file__).resolve().parent.parent / "assets" / "flocking.xml").read_text()
+    xml = (mjflock.ASSETS / "flocking.xml").read_text()
     assert 'integrator="Euler"' in xml
     path = tmp_path / "dense.xml"
     path.write_text(xml.replace('integrator="Euler"', 'integrator="Euler" jacobian="dense"'))

@@ -1,12 +1,12 @@
 """The compiled online loop writes the replay buffer in place: no copy of it per iteration."""
 
-import re
 
 import jax
 import jax.numpy as jnp
 import pytest
 
 from training.core import buffer as rb
+from training.core.hlo import copies_with_dim
 from training.core.learner import Learner, LearnerConfig
 from training.variants import stacked
 
@@ -25,6 +25,5 @@ def test_online_chunk_writes_the_buffer_in_place(env, num_envs, updates):
     demos = rb.from_arrays(jax.tree.map(lambda x: jnp.zeros((50,) + x.shape, x.dtype), learner.example))
     chunk = jax.jit(jax.vmap(learner.online_chunk, in_axes=(0, None, None, None)), static_argnums=2, donate_argnums=0)
     hlo = chunk.lower(ts, demos, 3, 10**9).compile().as_text()
-    sized = re.compile(rf"[\[,]{CAPACITY}[,\]]")
-    copies = [line for line in hlo.splitlines() if " copy(" in line and sized.search(line.split(" copy(")[0])]
+    copies = copies_with_dim(hlo, CAPACITY)
     assert not copies, copies[:3]

@@ -1,6 +1,5 @@
 """optim.step: optax.adam's numbers where kept, nothing changed where dropped, and no copies for the choice."""
 
-import re
 
 import jax
 import jax.numpy as jnp
@@ -9,6 +8,7 @@ import optax
 
 from training.core import buffer as rb
 from training.core import optim
+from training.core.hlo import copies_with_dim
 from training.core.learner import Learner, LearnerConfig
 from training.variants import VARIANTS
 
@@ -86,10 +86,5 @@ def test_update_kept_or_dropped_by_a_traced_flag_adds_no_copies(env):
             return jax.lax.scan(body, nets, jnp.arange(4))[0]
         return jax.jit(run).lower(ts.nets, jnp.bool_(True)).compile().as_text()
 
-    sized = re.compile(r"[\[,]13[,\]]")
-
-    def copies(text):
-        return sum(1 for line in text.splitlines() if " copy(" in line and sized.search(line.split(" copy(")[0]))
-
-    plain, flagged = copies(hlo(False)), copies(hlo(True))
+    plain, flagged = len(copies_with_dim(hlo(False), 13)), len(copies_with_dim(hlo(True), 13))
     assert flagged <= plain, (plain, flagged)
