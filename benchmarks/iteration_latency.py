@@ -110,7 +110,7 @@ def env_part_timers(env, steps: int) -> dict:
 
     sparse, dense = drawn_before(env), drawn_before(dense_env())
     return {"env step, layout drawn beforehand": _ready(lambda: sparse(state0), steps),
-            "env step, layout drawn beforehand, dense mass matrix (before this change)":
+            "env step, layout drawn beforehand, dense mass matrix (MJX's default below 60 dofs)":
                 _ready(lambda: dense(state0), steps),
             "env step, layout drawn inside (before e9e8f26)": _ready(lambda: drawn_inside(state0), steps)}
 
@@ -172,7 +172,7 @@ def main():
     ap.add_argument("--xla-flags", type=str, action="append", default=[], help="repeat: one subprocess per value")
     ap.add_argument("--only-iteration", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--only-flags", action="store_true",
-                    help="time the iteration and the --xla-flags rows only (a second call on a GPU)")
+                    help="time the iteration, --baseline and --xla-flags rows only, not its parts")
     ap.add_argument("--hlo-out", type=str, default=None,
                     help="write the 1-run chunk's compiled HLO to this file, its loop body's instructions by kind beside it")
     ap.add_argument("--out", type=str, default=None)
@@ -227,9 +227,8 @@ def main():
     for _ in range(args.reps):
         for what, timer, transitions, runs in timers:
             row(what, best_us(timer, 1), transitions, runs)
-    if not args.only_flags:
-        for base in args.baseline:
-            row(f"iteration, baseline checkout {base}", baseline_us(base, args.iterations, args.reps))
+    for base in args.baseline:
+        row(f"iteration, baseline checkout {base}", baseline_us(base, args.iterations, args.reps))
     for flags in args.xla_flags:
         row(f"iteration, XLA_FLAGS={flags}", flagged_us(flags, args.iterations, args.reps))
     if args.baseline or args.xla_flags:  # the iteration once more, after the subprocesses: the machine's drift

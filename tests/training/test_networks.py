@@ -33,3 +33,37 @@ def test_actor_forces_lie_in_the_unit_disk_and_keep_direction_gradients():
     # Outside the disk the output is shrunk, not clipped per component: its direction still moves.
     g = jax.grad(lambda p: actor.apply(p, obs)[:, 1].sum())(params)
     assert float(sum(jnp.abs(x).sum() for x in jax.tree.leaves(g))) > 0
+
+
+def test_dense_is_flax_dense_with_its_weight_gradient_in_the_kernels_order():
+    """Same parameters and numbers as ``flax.linen.Dense``; the weight gradient is one dot, not a dot + transpose."""
+    import flax.linen as nn
+
+    from training.core.networks import Dense
+
+    x = jax.random.normal(jax.random.PRNGKey(3), (3, 32, 15))  # leading batch axes, as the vmapped losses give
+    ours, flax_dense = Dense(64), nn.Dense(64)
+    params = ours.init(jax.random.PRNGKey(4), x)
+    assert jax.tree.all(jax.tree.map(lambda a, b: bool((a == b).all()), params, flax_dense.init(jax.random.PRNGKey(4), x)))
+
+    def loss(module):
+        return lambda p, x: jnp.sum(jnp.tanh(module.apply(p, x)) ** 2)
+
+    np.testing.assert_array_equal(ours.apply(params, x), flax_dense.apply(params, x))
+    got, want = jax.grad(loss(ours), (0, 1))(params, x), jax.grad(loss(flax_dense), (0, 1))(params, x)
+    for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
+    # flax's Dense differentiates to dot(g, x) [out, in] and a transpose; ours has no transpose at all.
+    assert "transpose" in str(jax.make_jaxpr(jax.grad(loss(flax_dense)))(params, x))
+    assert "transpose" not in str(jax.make_jaxpr(jax.grad(loss(ours)))(params, x))
+
+
+def test_actor_and_critic_weight_gradients_hold_no_transpose():
+    """The networks use :class:`Dense`: a transpose in their gradients is what made XLA copy the weights on a GPU."""
+    from training.core.networks import Critic
+
+    obs, act = jnp.zeros((32, 3, 15)), jnp.zeros((32, 3, 2))
+    actor, critic = Actor((64, 64)), Critic((64, 64))
+    pa, pc = actor.init(jax.random.PRNGKey(0), obs[:, 0]), critic.init(jax.random.PRNGKey(1), obs, act)
+    assert "transpose" not in str(jax.make_jaxpr(jax.grad(lambda p: actor.apply(p, obs[:, 0]).sum()))(pa))
+    assert "transpose" not in str(jax.make_jaxpr(jax.grad(lambda p: critic.apply(p, obs, act).sum()))(pc))

@@ -11,6 +11,49 @@ from collections.abc import Sequence
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+from jax import lax
+
+
+@jax.custom_vjp
+def matmul(x, w):
+    """``x @ w`` over ``x``'s last axis, whose weight gradient comes out in ``w``'s own [in, out] order.
+
+    JAX differentiates ``x @ w`` with respect to ``w`` as ``dot(g, x)``, an [out, in] matrix, followed by a
+    transpose. On a GPU XLA fused that transpose into the multi-output fusion that updates the weight, its
+    Adam moments and its target network together, and a fusion that reads its operands transposed may not
+    write its result in place: the loop body copied 22 of the networks' weight matrices every iteration
+    (``benchmarks/iteration_latency_gpu.md``). Here the weight gradient is ``dot(x, g)`` contracted over
+    the batch axes, the same products, already in [in, out] order, so the update reads every operand
+    at the index it writes.
+    """
+    return x @ w
+
+
+def _matmul_fwd(x, w):
+    return x @ w, (x, w)
+
+
+def _matmul_bwd(res, g):
+    x, w = res
+    batch = tuple(range(x.ndim - 1))
+    gx = lax.dot_general(g, w, (((g.ndim - 1,), (1,)), ((), ())))
+    gw = lax.dot_general(x, g, ((batch, batch), ((), ())))
+    return gx, gw
+
+
+matmul.defvjp(_matmul_fwd, _matmul_bwd)
+
+
+class Dense(nn.Module):
+    """``flax.linen.Dense``'s layer (the same parameters, names, shapes and initialisers) on :func:`matmul`."""
+
+    features: int
+
+    @nn.compact
+    def __call__(self, x):
+        kernel = self.param("kernel", nn.initializers.lecun_normal(), (x.shape[-1], self.features))
+        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
+        return matmul(x, kernel) + bias
 
 
 class MLP(nn.Module):
@@ -22,8 +65,8 @@ class MLP(nn.Module):
     @nn.compact
     def __call__(self, x):
         for h in self.hidden:
-            x = nn.tanh(nn.Dense(h)(x))
-        return nn.Dense(self.out)(x)
+            x = nn.tanh(Dense(h)(x))
+        return Dense(self.out)(x)
 
 
 class Actor(nn.Module):
