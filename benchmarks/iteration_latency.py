@@ -5,10 +5,11 @@ agent), so the latency of one iteration, not throughput, sets the GPU time of ev
 script times, for one run (and optionally 10 and 60 vmapped runs):
 
 * ``iteration``: one online iteration of ``Learner.online_chunk``, as training runs it;
-* its parts, each in its own ``lax.scan``: the env step with the next layout drawn beforehand
-  (what the training loop runs), the same with MJX's dense mass matrix (a Cholesky and two triangular
-  solves per step, what the env used before it asked for the sparse one), the env step drawing its
-  layout inside (``step_autoreset``, what the loop ran before e9e8f26), and one update of every agent on
+* its parts, each in its own ``lax.scan``: the env step with the next episode's first state made
+  beforehand (``step_autoreset_to``, what the training loop runs); with only its layout drawn
+  beforehand (``step_autoreset_from``), and the same with MJX's dense mass matrix (a Cholesky and two
+  triangular solves per step, what the env used before it asked for the sparse one); drawing its
+  layout inside (``step_autoreset``, what the loop ran before e9e8f26); one update of every agent on
   a minibatch of a full buffer;
 * the update again, kept or dropped by a traced flag as the loop makes it (``training.core.optim``);
 * the iteration without updates: env step, buffer write and minibatch gather;
@@ -91,7 +92,7 @@ def dense_env():
 
 
 def env_part_timers(env, steps: int) -> dict:
-    """µs per env step at one env inside a scan: layout drawn beforehand vs inside the step; dense M."""
+    """µs per env step at one env inside a scan: first state or layout made beforehand vs inside the step; dense M."""
     params = env.default_params
     key = jax.random.PRNGKey(0)
     state0 = env.reset_batch(key, 1)
@@ -108,8 +109,13 @@ def env_part_timers(env, steps: int) -> dict:
     def drawn_inside(s):
         return jax.lax.scan(lambda s, x: (env.step_autoreset_batch(x[0], s, x[1], params)[0], None), s, (keys, act))[0]
 
+    fresh = jax.vmap(jax.vmap(env.reset_from, in_axes=(0, None)), in_axes=(0, None))(layouts, params)
+    step_to = jax.vmap(env.step_autoreset_to, in_axes=(0, 0, 0, None))
+    body_to = lambda s, x: (step_to(x[0], s, x[1], params)[0], None)  # noqa: E731
+    made_before = jax.jit(lambda s: jax.lax.scan(body_to, s, (fresh, act))[0])
     sparse, dense = drawn_before(env), drawn_before(dense_env())
-    return {"env step, layout drawn beforehand": _ready(lambda: sparse(state0), steps),
+    return {"env step, first state made beforehand (what the loop runs)": _ready(lambda: made_before(state0), steps),
+            "env step, layout drawn beforehand (before 2026-12-15, session 6)": _ready(lambda: sparse(state0), steps),
             "env step, layout drawn beforehand, dense mass matrix (MJX's default below 60 dofs)":
                 _ready(lambda: dense(state0), steps),
             "env step, layout drawn inside (before e9e8f26)": _ready(lambda: drawn_inside(state0), steps)}

@@ -367,9 +367,18 @@ class FlockEnv:
         a reset's cost and needs nothing from the episode, so training draws a chunk's layouts in one
         batched call and keeps them out of its sequential loop.
         """
+        return self.step_autoreset_to(self.reset_from(layout, params), state, action, params)
+
+    def step_autoreset_to(self, fresh: State, state: State, action: jax.Array,
+                          params: Params | None = None) -> tuple[State, Step]:
+        """:meth:`step_autoreset` with the next episode's first state made beforehand (:meth:`reset_from`).
+
+        Equal to ``step_autoreset_from(layout, ...)`` when ``fresh = reset_from(layout)``. The first
+        state's rangefinder readings and observation need nothing from the episode either, so training
+        makes a chunk's first states in one batched call, and its sequential loop keeps only the select.
+        """
         new, out = self.step(state, action, params)
         done = out.terminated | out.truncated
-        fresh = self.reset_from(layout, params)
         new = jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, new)
         info = dict(out.info, final_obs=out.obs)
         return new, out.replace(obs=new.obs, info=info)

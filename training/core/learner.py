@@ -370,28 +370,30 @@ class Learner:
         w = self.weights(ts.switches, "online", self.cfg.demo_td)
         env, cfg = self.env, self.cfg
         # The chunk's randomness that needs nothing from the loop is drawn up front, in one batched call:
-        # the exploration noise and the layouts of the episodes that may start at each iteration (the
-        # draw is most of a reset's cost). The sequential loop, whose latency sets the GPU time of the
-        # paper's 20M iterations, then holds no layout draw: on this CPU an autoreset step at one env
-        # cost 100 us with the draw inside and 24 us without (benchmarks/iteration_latency_cpu.md).
+        # the exploration noise, and the layouts and first states (rangefinder readings, observation) of
+        # the episodes that may start at each iteration (the draw is most of a reset's cost). The
+        # sequential loop, whose latency sets the GPU time of the paper's 20M iterations, then holds no
+        # reset but a select: on this CPU an autoreset step at one env cost 100 us with the draw inside
+        # and 24 us without (benchmarks/iteration_latency_cpu.md).
         key, k_chunk = jax.random.split(ts.key)
 
         def draws(k):
             k_noise, k_env, k_upd = jax.random.split(k, 3)
             layouts = jax.vmap(env.draw, in_axes=(0, None))(jax.random.split(k_env, cfg.num_envs), self.params)
-            return jax.random.normal(k_noise, (cfg.num_envs, self.n, 2)), layouts, k_upd
+            fresh = jax.vmap(env.reset_from, in_axes=(0, None))(layouts, self.params)
+            return jax.random.normal(k_noise, (cfg.num_envs, self.n, 2)), fresh, k_upd
 
         xs = jax.vmap(draws)(jax.random.split(k_chunk, iterations))
-        step = jax.vmap(env.step_autoreset_from, in_axes=(0, 0, 0, None))
+        step = jax.vmap(env.step_autoreset_to, in_axes=(0, 0, 0, None))
 
         def iteration(ts, x):
-            noise, layouts, k_upd = x
+            noise, fresh, k_upd = x
             active = ts.episodes < total_episodes
             obs = ts.env_state.obs
             std = self.noise_std(ts.episodes, total_episodes)
             # Gaussian exploration noise on the force, then back onto the unit disk and into the env's action.
             action = action_from_force(self.force(ts.nets.actor, obs) + std * noise)
-            env_state, out = step(layouts, ts.env_state, action, self.params)
+            env_state, out = step(fresh, ts.env_state, action, self.params)
             tr = rb.Transition(obs, action, out.reward, out.info["final_obs"], out.terminated, out.truncated)
             done = out.terminated | out.truncated
             # The iteration's minibatches: drawn from the buffer with ``tr`` in it, gathered from the buffer
