@@ -374,7 +374,8 @@ class Learner:
         # the episodes that may start at each iteration (the draw is most of a reset's cost). The
         # sequential loop, whose latency sets the GPU time of the paper's 20M iterations, then holds no
         # reset but a select: on this CPU an autoreset step at one env cost 100 us with the draw inside
-        # and 24 us without (benchmarks/iteration_latency_cpu.md).
+        # and 24 us without; making the first state beforehand too took it from 21 to 16 us in one call
+        # (benchmarks/iteration_latency_cpu.md).
         key, k_chunk = jax.random.split(ts.key)
 
         def draws(k):

@@ -24,7 +24,8 @@ def matmul(x, w):
     write its result in place: the loop body copied 22 of the networks' weight matrices every iteration
     (``benchmarks/iteration_latency_gpu.md``). Here the weight gradient is ``dot(x, g)`` contracted over
     the batch axes, the same products, already in [in, out] order, so the update reads every operand
-    at the index it writes.
+    at the index it writes. Being a ``jax.custom_vjp``, it has reverse-mode derivatives only (``jax.grad``,
+    ``jax.vjp``, of any order); JAX refuses ``jax.jvp`` through it.
     """
     return x @ w
 
