@@ -100,25 +100,25 @@ def env_part_timers(env, steps: int) -> dict:
     act = jax.random.uniform(key, (steps, 1, env.num_agents, 2), minval=-1, maxval=1)
     layouts = jax.vmap(lambda k: jax.vmap(env.draw, in_axes=(0, None))(k[None], params))(keys)
 
-    def drawn_before(e):
-        step_from = jax.vmap(e.step_autoreset_from, in_axes=(0, 0, 0, None))
-        body = lambda s, x: (step_from(x[0], s, x[1], params)[0], None)  # noqa: E731
-        return jax.jit(lambda s: jax.lax.scan(body, s, (layouts, act))[0])
-
-    @jax.jit
-    def drawn_inside(s):
-        return jax.lax.scan(lambda s, x: (env.step_autoreset_batch(x[0], s, x[1], params)[0], None), s, (keys, act))[0]
-
     fresh = jax.vmap(jax.vmap(env.reset_from, in_axes=(0, None)), in_axes=(0, None))(layouts, params)
-    step_to = jax.vmap(env.step_autoreset_to, in_axes=(0, 0, 0, None))
-    body_to = lambda s, x: (step_to(x[0], s, x[1], params)[0], None)  # noqa: E731
-    made_before = jax.jit(lambda s: jax.lax.scan(body_to, s, (fresh, act))[0])
-    sparse, dense = drawn_before(env), drawn_before(dense_env())
-    return {"env step, first state made beforehand (what the loop runs)": _ready(lambda: made_before(state0), steps),
-            "env step, layout drawn beforehand (before 2026-12-15, session 6)": _ready(lambda: sparse(state0), steps),
-            "env step, layout drawn beforehand, dense mass matrix (MJX's default below 60 dofs)":
-                _ready(lambda: dense(state0), steps),
-            "env step, layout drawn inside (before e9e8f26)": _ready(lambda: drawn_inside(state0), steps)}
+
+    def scanned(autoreset, xs):
+        """A jitted scan of ``autoreset(x, state, action, params)`` over ``(xs, act)``."""
+        body = lambda s, x: (autoreset(x[0], s, x[1], params)[0], None)  # noqa: E731
+        return jax.jit(lambda s: jax.lax.scan(body, s, (xs, act))[0])
+
+    def per_env(autoreset):
+        return jax.vmap(autoreset, in_axes=(0, 0, 0, None))
+
+    scans = {
+        "env step, first state made beforehand (what the loop runs)": scanned(per_env(env.step_autoreset_to), fresh),
+        "env step, layout drawn beforehand (before 2026-12-15, session 6)":
+            scanned(per_env(env.step_autoreset_from), layouts),
+        "env step, layout drawn beforehand, dense mass matrix (MJX's default below 60 dofs)":
+            scanned(per_env(dense_env().step_autoreset_from), layouts),
+        "env step, layout drawn inside (before e9e8f26)": scanned(env.step_autoreset_batch, keys),
+    }
+    return {what: _ready(lambda f=f: f(state0), steps) for what, f in scans.items()}
 
 
 def update_timer(env, cfg: LearnerConfig, steps: int, flagged: bool = False):

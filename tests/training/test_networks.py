@@ -1,11 +1,12 @@
 """The actor's force head and the conversions between forces and the env's polar actions."""
 
+import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from mjflock.env import action_from_force, force_vector
-from training.core.networks import Actor
+from training.core.networks import Actor, Critic, Dense
 
 
 def test_action_from_force_inverts_force_vector():
@@ -37,10 +38,6 @@ def test_actor_forces_lie_in_the_unit_disk_and_keep_direction_gradients():
 
 def test_dense_is_flax_dense_with_its_weight_gradient_in_the_kernels_order():
     """Same parameters and numbers as ``flax.linen.Dense``; the weight gradient is one dot, not a dot + transpose."""
-    import flax.linen as nn
-
-    from training.core.networks import Dense
-
     x = jax.random.normal(jax.random.PRNGKey(3), (3, 32, 15))  # leading batch axes, as the vmapped losses give
     ours, flax_dense = Dense(64), nn.Dense(64)
     params = ours.init(jax.random.PRNGKey(4), x)
@@ -60,8 +57,6 @@ def test_dense_is_flax_dense_with_its_weight_gradient_in_the_kernels_order():
 
 def test_actor_and_critic_weight_gradients_hold_no_transpose():
     """The networks use :class:`Dense`: a transpose in their gradients is what made XLA copy the weights on a GPU."""
-    from training.core.networks import Critic
-
     obs, act = jnp.zeros((32, 3, 15)), jnp.zeros((32, 3, 2))
     actor, critic = Actor((64, 64)), Critic((64, 64))
     pa, pc = actor.init(jax.random.PRNGKey(0), obs[:, 0]), critic.init(jax.random.PRNGKey(1), obs, act)
