@@ -16,6 +16,12 @@ script times, for one run (and optionally 10 and 60 vmapped runs):
 * ``k envs``: ``num_envs = updates_per_iteration = k``, the paper's one update per transition with
   k transitions per iteration (not the paper's protocol: the acting policy lags up to k updates);
   read its "per transition" column;
+* ``sample first``: the iteration with ``LearnerConfig.sample_first`` (its minibatches drawn before its
+  transitions are stored, so that the update needs nothing of the env step);
+* ``--scheduling MODE`` (repeatable): the iteration (both orders), the env step and the update again,
+  compiled with ``xla_gpu_command_buffer_scheduling_mode=MODE`` (XLA's default, LHS, runs a CUDA
+  graph's kernels one after another; CONCURRENT orders them by the buffers they read and write only),
+  with the largest difference of the actors' parameters after the same warm-up chunk;
 * ``--baseline DIR`` (repeatable): the same iteration from an older checkout of the package (a subprocess running
   that checkout's ``benchmarks/train_throughput.py``), for a ratio measured in the same call;
 * ``--xla-flags "FLAGS" ...``: the iteration again in a subprocess per value of ``XLA_FLAGS``.
@@ -27,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import os
 import subprocess
@@ -37,35 +44,41 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 import mjflock
 from training.core import buffer as rb
 from training.core.learner import Learner, LearnerConfig
+from training.core.runner import compiler_options as scheduling
 from training.variants import VARIANTS, stacked
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # run as a script or with -m
 import report  # noqa: E402
 
 
-def _ready(fn, divisor: int):
-    """A timer: ``fn`` compiled and warmed up, and what one call's seconds are divided by (then x 1e6)."""
+def _ready(fn, divisor: int, snapshot=None):
+    """A timer: ``fn`` compiled and warmed up, what one call's seconds are divided by (then x 1e6), and
+    ``snapshot`` (the actors' parameters after the warm-up, for iteration timers)."""
     jax.block_until_ready(fn())
-    return fn, divisor
+    return fn, divisor, snapshot
 
 
 def best_us(timer, reps: int) -> float:
-    fn, divisor = timer
+    fn, divisor, _ = timer
     return 1e6 * report.timed(fn, reps)[0] / divisor
 
 
-def iteration_timer(env, cfg: LearnerConfig, runs: int, iterations: int, hlo_out: str | None = None):
+def iteration_timer(env, cfg: LearnerConfig, runs: int, iterations: int, hlo_out: str | None = None,
+                    mode: str | None = None):
     """Times online iterations of ``runs`` vmapped PwD-MARL runs, every iteration making its updates.
 
     ``hlo_out``: also write the compiled chunk's optimised HLO there (its kernels, for counting).
+    ``mode``: XLA's command-buffer scheduling mode (``RunConfig.gpu_scheduling``).
     """
     learner = Learner(env, cfg)
     ts = jax.jit(jax.vmap(learner.init))(jax.vmap(jax.random.PRNGKey)(jnp.arange(runs)), stacked(["pwd"] * runs))
-    onl = jax.jit(jax.vmap(learner.online_chunk, in_axes=(0, None, None, None)), static_argnums=2, donate_argnums=0)
+    onl = jax.jit(jax.vmap(learner.online_chunk, in_axes=(0, None, None, None)), static_argnums=2, donate_argnums=0,
+                  compiler_options=scheduling(mode))
     if hlo_out:
         hlo = onl.lower(ts, None, iterations, 10**9).compile().as_text()
         Path(hlo_out).write_text(hlo)
@@ -73,13 +86,14 @@ def iteration_timer(env, cfg: LearnerConfig, runs: int, iterations: int, hlo_out
         Path(hlo_out).with_suffix(".ops.json").write_text(json.dumps(dict(ops.most_common()), indent=1))
         print(f"loop body: {sum(ops.values())} instructions: {dict(ops.most_common(12))}", flush=True)
     ts, _ = onl(ts, None, max(iterations, cfg.learning_starts // cfg.num_envs + 1), 10**9)  # past learning_starts
+    snapshot = np.concatenate([np.ravel(x) for x in jax.tree.leaves(ts.nets.actor)])
     state = {"ts": ts}
 
     def run():
         state["ts"], m = onl(state["ts"], None, iterations, 10**9)
         return m
 
-    return _ready(run, iterations)
+    return _ready(run, iterations, snapshot)
 
 
 def dense_env():
@@ -91,8 +105,11 @@ def dense_env():
         return mjflock.make(path)
 
 
-def env_part_timers(env, steps: int) -> dict:
-    """µs per env step at one env inside a scan: first state or layout made beforehand vs inside the step; dense M."""
+def env_part_timers(env, steps: int, mode: str | None = None) -> dict:
+    """µs per env step at one env inside a scan: first state or layout made beforehand vs inside the step; dense M.
+
+    ``mode`` given: only the loop's env step, compiled with that command-buffer scheduling mode.
+    """
     params = env.default_params
     key = jax.random.PRNGKey(0)
     state0 = env.reset_batch(key, 1)
@@ -105,13 +122,16 @@ def env_part_timers(env, steps: int) -> dict:
     def scanned(autoreset, xs):
         """A jitted scan of ``autoreset(x, state, action, params)`` over ``(xs, act)``."""
         body = lambda s, x: (autoreset(x[0], s, x[1], params)[0], None)  # noqa: E731
-        return jax.jit(lambda s: jax.lax.scan(body, s, (xs, act))[0])
+        return jax.jit(lambda s: jax.lax.scan(body, s, (xs, act))[0], compiler_options=scheduling(mode))
 
     def per_env(autoreset):
         return jax.vmap(autoreset, in_axes=(0, 0, 0, None))
 
+    loop = scanned(per_env(env.step_autoreset_to), fresh)
+    if mode is not None:
+        return {f"env step (what the loop runs), scheduling {mode}": _ready(lambda: loop(state0), steps)}
     scans = {
-        "env step, first state made beforehand (what the loop runs)": scanned(per_env(env.step_autoreset_to), fresh),
+        "env step, first state made beforehand (what the loop runs)": loop,
         "env step, layout drawn beforehand (before 2026-12-15, session 6)":
             scanned(per_env(env.step_autoreset_from), layouts),
         "env step, layout drawn beforehand, dense mass matrix (MJX's default below 60 dofs)":
@@ -121,11 +141,12 @@ def env_part_timers(env, steps: int) -> dict:
     return {what: _ready(lambda f=f: f(state0), steps) for what, f in scans.items()}
 
 
-def update_timer(env, cfg: LearnerConfig, steps: int, flagged: bool = False):
+def update_timer(env, cfg: LearnerConfig, steps: int, flagged: bool = False, mode: str | None = None):
     """Times updates of every agent (sample a minibatch of a full buffer, actor and critic steps, targets).
 
     ``flagged``: each update kept or dropped by a traced flag, as the online loop makes them
     (``training.core.optim`` says how that once cost two copies per parameter).
+    ``mode``: XLA's command-buffer scheduling mode (``RunConfig.gpu_scheduling``).
     """
     learner = Learner(env, cfg)
     ts = learner.init(jax.random.PRNGKey(0), VARIANTS["pwd"])
@@ -134,7 +155,7 @@ def update_timer(env, cfg: LearnerConfig, steps: int, flagged: bool = False):
                                          learner.example))
     w = learner.weights(ts.switches, "online")
 
-    @jax.jit
+    @functools.partial(jax.jit, compiler_options=scheduling(mode))
     def run(nets, keep):
         def body(nets, i):
             batch = learner.sample(buffer, None, jax.random.fold_in(k, i))
@@ -176,6 +197,9 @@ def main():
     ap.add_argument("--baseline", type=str, action="append", default=[],
                     help="repeat: an older checkout (a folder with mjflock/ and training/), timed in a subprocess")
     ap.add_argument("--xla-flags", type=str, action="append", default=[], help="repeat: one subprocess per value")
+    ap.add_argument("--scheduling", type=str, action="append", default=[],
+                    help="repeat: a command-buffer scheduling mode (e.g. CONCURRENT) to time the iteration, env step "
+                         "and update under, in this process")
     ap.add_argument("--only-iteration", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--only-flags", action="store_true",
                     help="time the iteration, --baseline and --xla-flags rows only, not its parts")
@@ -198,8 +222,12 @@ def main():
         lines = [header, "", "| what | runs | µs per iteration | µs per transition | vs the iteration row |",
                  "| --- | --- | --- | --- | --- |"]
         for r in rows:
+            if "agreement" in r:
+                continue
             per = r["us_per_transition"]
             lines.append(f"| {r['what']} | {r['runs']} | {r['us']:.0f} | {per:.0f} | {per / rows[0]['us']:.2f} |")
+        for r in (r for r in rows if "agreement" in r):
+            lines += ["", r["what"] + ":"] + [f"- {w}: {d:.3g}" for w, d in r["agreement"].items()]
         return "\n".join(lines)
 
     def row(what, us, transitions=1, runs=1):
@@ -215,7 +243,25 @@ def main():
 
     # In-process rows are compiled first, then timed round-robin (one chunk of each per round, the best
     # kept), so that a slow spell of a shared machine falls on every row alike rather than on a few.
-    timers = [("iteration (1 env, 1 update per agent)", iteration_timer(env, paper, 1, args.iterations, args.hlo_out), 1, 1)]
+    first = dataclasses.replace(paper, sample_first=True)
+    timers = [("iteration (1 env, 1 update per agent)", iteration_timer(env, paper, 1, args.iterations, args.hlo_out), 1, 1),
+              (SAMPLE_FIRST, iteration_timer(env, first, 1, args.iterations), 1, 1)]
+    agreement = {}  # a scheduling mode's iteration against the default's, same config and warm-up
+    for mode in args.scheduling:
+        for label, cfg, base in [("iteration", paper, timers[0]), (SAMPLE_FIRST, first, timers[1])]:
+            try:
+                t = iteration_timer(env, cfg, 1, args.iterations, mode=mode)
+            except Exception as e:  # e.g. a mode this XLA does not know: say so, time the rest
+                print(f"scheduling {mode}: {type(e).__name__}: {str(e)[:300]}", file=sys.stderr)
+                break
+            what = f"{label}, scheduling {mode}"
+            agreement[what] = float(np.max(np.abs(t[2] - base[1][2])))
+            print(f"{what}: actors after the warm-up differ from the default's by at most {agreement[what]:.3g}")
+            timers.append((what, t, 1, 1))
+        else:
+            timers += [(what, t, 1, 1) for what, t in env_part_timers(env, args.iterations, mode).items()]
+            upd = update_timer(env, paper, args.iterations, mode=mode)
+            timers.append((f"update (sample included), scheduling {mode}", upd, 1, 1))
     if not args.only_flags:
         for r in args.runs:
             timers.append((f"iteration, {r} runs vmapped", iteration_timer(env, paper, r, args.iterations), 1, r))
@@ -239,7 +285,13 @@ def main():
         row(f"iteration, XLA_FLAGS={flags}", flagged_us(flags, args.iterations, args.reps))
     if args.baseline or args.xla_flags:  # the iteration once more, after the subprocesses: the machine's drift
         row("iteration again, after the subprocess rows", best_us(timers[0][1], args.reps))
+    if agreement:
+        rows.append({"what": "agreement (max |actor parameter difference| after the warm-up chunk, vs XLA's default)",
+                     "runs": 1, "us": float("nan"), "us_per_transition": float("nan"), "agreement": agreement})
     report.write(table(), header, rows, args.out)
+
+
+SAMPLE_FIRST = "iteration, minibatch sampled before the store (LearnerConfig.sample_first)"
 
 
 if __name__ == "__main__":

@@ -25,14 +25,15 @@ import mjflock
 from training.core import buffer as rb
 from training.core.hlo import copies_with_dim
 from training.core.learner import Learner, LearnerConfig
-from training.core.runner import estimate_buffer_bytes
+from training.core.runner import compiler_options, estimate_buffer_bytes
 from training.variants import VARIANTS, stacked
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # run as a script or with -m
 import report  # noqa: E402
 
 
-def measure(env, runs: int, variants: list[str], pretrain_steps: int, iterations: int, reps: int, cfg: LearnerConfig):
+def measure(env, runs: int, variants: list[str], pretrain_steps: int, iterations: int, reps: int, cfg: LearnerConfig,
+            scheduling: str | None = None):
     learner = Learner(env, cfg)
     names = [variants[i % len(variants)] for i in range(runs)]
     switches = stacked(names)
@@ -43,8 +44,10 @@ def measure(env, runs: int, variants: list[str], pretrain_steps: int, iterations
     k = jax.random.PRNGKey(1)
     demos = rb.from_arrays(jax.tree.map(
         lambda x: jax.random.uniform(k, (20_000,) + x.shape).astype(x.dtype), learner.example))
-    pre = jax.jit(jax.vmap(learner.pretrain_chunk, in_axes=(0, None, None)), static_argnums=2, donate_argnums=0)
-    onl = jax.jit(jax.vmap(learner.online_chunk, in_axes=(0, None, None, None)), static_argnums=2, donate_argnums=0)
+    pre = jax.jit(jax.vmap(learner.pretrain_chunk, in_axes=(0, None, None)), static_argnums=2, donate_argnums=0,
+                  compiler_options=compiler_options(scheduling))
+    onl = jax.jit(jax.vmap(learner.online_chunk, in_axes=(0, None, None, None)), static_argnums=2, donate_argnums=0,
+                  compiler_options=compiler_options(scheduling))
     online_demos = demos if any_demo else None
     # Compiled once, ahead of time: the timed calls run these executables ("compile s" is this step).
     t0 = time.perf_counter()
@@ -89,18 +92,24 @@ def main():
     ap.add_argument("--iterations", type=int, default=2_000)
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--buffer-size", type=int, default=300_000, help="replay capacity per run (the paper: 300,000)")
+    ap.add_argument("--sample-first", action="store_true", help="LearnerConfig.sample_first (minibatches before the store)")
+    ap.add_argument("--gpu-scheduling", type=str, default=None, help="RunConfig.gpu_scheduling, e.g. CONCURRENT")
     ap.add_argument("--out", type=str, default=None)
     args = ap.parse_args()
     env = mjflock.make("flocking")
-    cfg = LearnerConfig(learning_starts=32, buffer_size=args.buffer_size)  # the paper preset: 1 env, 1 update per transition
-    rows = [measure(env, r, args.variants, args.pretrain_steps, args.iterations, args.reps, cfg) for r in args.runs]
+    # The paper preset's sizes: 1 env, 1 update per transition.
+    cfg = LearnerConfig(learning_starts=32, buffer_size=args.buffer_size, sample_first=args.sample_first)
+    rows = [measure(env, r, args.variants, args.pretrain_steps, args.iterations, args.reps, cfg, args.gpu_scheduling)
+            for r in args.runs]
     dev = jax.devices()[0]
     header = (f"device: {dev.platform} {dev.device_kind}; jax {jax.__version__}, mujoco {mujoco.__version__}; "
               f"{time.strftime('%Y-%m-%d')}; replay buffer {estimate_buffer_bytes(Learner(env, cfg)) / 2**20:.1f} MiB "
               f"per run ({args.buffer_size:,} transitions)\n"
               f"command: python benchmarks/train_throughput.py --runs {' '.join(map(str, args.runs))} "
               f"--variants {' '.join(args.variants)} --pretrain-steps {args.pretrain_steps} --iterations {args.iterations} "
-              f"--buffer-size {args.buffer_size}")
+              f"--buffer-size {args.buffer_size}"
+              + (" --sample-first" if args.sample_first else "")
+              + (f" --gpu-scheduling {args.gpu_scheduling}" if args.gpu_scheduling else ""))
     lines = [header, "", "| runs | variants | pretrain update µs | updates/s (all runs) | online iteration µs | "
              "env steps/s (all runs) | compile s | buffer copies in the compiled chunk |",
              "| --- | --- | --- | --- | --- | --- | --- | --- |"]

@@ -1,4 +1,5 @@
-"""The compiled online loop writes the replay buffer in place: no copy of it per iteration."""
+"""The compiled online loop writes the replay buffer in place (no copy of it per iteration), and where its
+minibatches come from."""
 
 
 import jax
@@ -8,16 +9,16 @@ import pytest
 from training.core import buffer as rb
 from training.core.hlo import copies_with_dim
 from training.core.learner import Learner, LearnerConfig
-from training.variants import stacked
+from training.variants import VARIANTS, stacked
 
 CAPACITY = 3_001  # a size no other array of the program has
 
 
-@pytest.mark.parametrize("num_envs, updates", [(1, 1), (4, 2)])
-def test_online_chunk_writes_the_buffer_in_place(env, num_envs, updates):
+@pytest.mark.parametrize("num_envs, updates, sample_first", [(1, 1, False), (4, 2, False), (1, 1, True)])
+def test_online_chunk_writes_the_buffer_in_place(env, num_envs, updates, sample_first):
     """Counts copies of buffer-sized arrays in the compiled chunk (once 5 per iteration, see buffer.written_after)."""
     cfg = LearnerConfig(hidden=(8,), buffer_size=CAPACITY, num_envs=num_envs, updates_per_iteration=updates,
-                        learning_starts=8)
+                        learning_starts=8, sample_first=sample_first)
     learner = Learner(env, cfg)
     names = ["pwd", "marlwd"]  # MARLwD: the demonstration minibatch enters every update
     switches = stacked(names)
@@ -27,3 +28,27 @@ def test_online_chunk_writes_the_buffer_in_place(env, num_envs, updates):
     hlo = chunk.lower(ts, demos, 3, 10**9).compile().as_text()
     copies = copies_with_dim(hlo, CAPACITY)
     assert not copies, copies[:3]
+
+
+@pytest.mark.parametrize("sample_first", [False, True])
+def test_sample_first_leaves_the_new_transition_out_of_its_own_update(env, sample_first):
+    """Two runs alike but for their env states make different transitions in one iteration.
+
+    With ``sample_first`` the iteration's update draws from the 16 rows already stored, so the networks
+    come out equal; storing first (the paper's order), the 48 draws of 3 agents from 17 rows include
+    the new transition and the networks differ.
+    """
+    cfg = LearnerConfig(hidden=(8,), buffer_size=64, batch_size=16, learning_starts=16, sample_first=sample_first)
+    learner = Learner(env, cfg)
+    ts = learner.init(jax.random.PRNGKey(0), VARIANTS["maddpg"])
+    k = jax.random.PRNGKey(1)
+    rows = jax.tree.map(lambda x: jax.random.uniform(k, (16,) + x.shape).astype(x.dtype), learner.example)
+    ts = ts.replace(buffer=rb.add(ts.buffer, rows))
+    other = ts.replace(env_state=env.reset_batch(jax.random.PRNGKey(7), cfg.num_envs))
+    chunk = jax.jit(learner.online_chunk, static_argnums=2)
+    a, _ = chunk(ts, None, 1, 10**9)
+    b, _ = chunk(other, None, 1, 10**9)
+    assert int(a.nets.updates) == int(b.nets.updates) == 1
+    assert not jnp.array_equal(a.buffer.data.obs[16], b.buffer.data.obs[16])  # the transitions differ
+    same = all(jnp.array_equal(x, y) for x, y in zip(jax.tree.leaves(a.nets), jax.tree.leaves(b.nets), strict=True))
+    assert same == sample_first

@@ -59,6 +59,12 @@ class LearnerConfig:
     """alpha in beta = alpha / M * sum |Q(o, pi(o))| (or TD3+BC's alpha / mean |Q|)."""
     beta_form: str = "paper"
     """'paper': beta = alpha * mean|Q| scales the BC term; 'td3bc': lambda = alpha / mean|Q| scales the RL term."""
+    sample_first: bool = False
+    """Draw an iteration's minibatches from the replay buffer as it was before the iteration's transitions
+    are stored; they join the minibatches from the next iteration on. The paper's Algorithm 1 stores
+    first (off), so a transition can be in the minibatch of its own iteration's update (chance about
+    32/size per agent). On, the update needs nothing of the env step, and a GPU can run the two side
+    by side (``benchmarks/iteration_latency.py``)."""
     demo_batch: int = 8
     """Demonstration samples added to every online update when ``Switches.online_demo`` is on (MARLwD)."""
     demo_td: bool = True
@@ -403,10 +409,14 @@ class Learner:
             # gather and the whole buffer copied every iteration (8.8 ms instead of 1.1 ms per CPU
             # iteration at 300,000 rows); without the order, XLA copies it to be safe.
             # ``benchmarks/train_throughput.py`` and tests/training/test_learner.py count such copies.
-            batches = self.sample(ts.buffer, demos, k_upd, appended=tr, count=max(cfg.updates_per_iteration, 1))
+            # With ``sample_first`` the minibatches come from the buffer without ``tr``, which waits for them alike.
+            count = max(cfg.updates_per_iteration, 1)
+            appended = None if cfg.sample_first else tr
+            batches = self.sample(ts.buffer, demos, k_upd, appended=appended, count=count)
             buffer = rb.add(ts.buffer, rb.written_after(tr, batches))
             # Only the networks are frozen once a run has its episodes: masking the buffer would copy it.
-            learn = active & (buffer.size >= jnp.maximum(cfg.learning_starts, cfg.batch_size))
+            sampled = ts.buffer if cfg.sample_first else buffer
+            learn = active & (sampled.size >= jnp.maximum(cfg.learning_starts, cfg.batch_size))
             nets, met = self._updates(ts.nets, batches, w, learn)
             new = ts.replace(
                 nets=nets, env_state=env_state, buffer=buffer,

@@ -7,7 +7,8 @@ GPU time as a single run (SPEC 3: the latency of an iteration, not the number of
 Run folder (never overwritten; ``--resume`` continues it)::
 
     config.json      the resolved configuration
-    metrics.jsonl    one JSON object per line: "kind" train|eval, "algo", "seed", "episodes", ...
+    metrics.jsonl    one JSON object per line: "kind" train|eval, "algo", "seed", "episodes", ...; train rows
+                     also "wall_s", the seconds since the command started
     eval.json        every evaluation, per run, and the table's numbers (mean, 95% bootstrap CI)
     results.md       the results table that is printed at the end
     checkpoints/     state.npz, the latest checkpoint (replaced atomically)
@@ -109,6 +110,10 @@ class RunConfig:
     ``pip install 'mjflock[tensorboard]'``; off by default: metrics.jsonl is the record)."""
     distributed: bool = False
     """Call ``jax.distributed.initialize()`` first (one process per host; see docs/scale-out.md)."""
+    gpu_scheduling: Literal["default", "LHS", "CONCURRENT", "SERIALIZE"] = "default"
+    """How XLA orders the kernels of a GPU program's CUDA graphs (``xla_gpu_command_buffer_scheduling_mode``):
+    'default' leaves XLA's choice (LHS: one after another); CONCURRENT orders them only by the buffers
+    they share, so independent kernels run side by side. No effect on a CPU."""
     protocol: Protocol = Protocol()
     learner: LearnerConfig = LearnerConfig()
 
@@ -180,10 +185,13 @@ class Program:
         self.needs_demos = self.any_pretrain or self.any_online_demo
         L = self.learner
         self.sharding = self._run_sharding() if config.shard else None
+        opts = compiler_options(config.gpu_scheduling)
         self._init = jax.jit(jax.vmap(L.init), out_shardings=self.sharding)
-        self._pretrain = jax.jit(jax.vmap(L.pretrain_chunk, in_axes=(0, None, None)), static_argnums=2, donate_argnums=0)
-        self._online = jax.jit(jax.vmap(L.online_chunk, in_axes=(0, None, None, None)), static_argnums=2, donate_argnums=0)
-        self._evaluate = jax.jit(jax.vmap(L.evaluate, in_axes=(0, None, None)), static_argnums=2)
+        self._pretrain = jax.jit(jax.vmap(L.pretrain_chunk, in_axes=(0, None, None)), static_argnums=2, donate_argnums=0,
+                                 compiler_options=opts)
+        self._online = jax.jit(jax.vmap(L.online_chunk, in_axes=(0, None, None, None)), static_argnums=2, donate_argnums=0,
+                               compiler_options=opts)
+        self._evaluate = jax.jit(jax.vmap(L.evaluate, in_axes=(0, None, None)), static_argnums=2, compiler_options=opts)
 
     def _run_sharding(self):
         """Shard every TrainState leaf along its leading (run) axis over all devices."""
@@ -290,6 +298,9 @@ class Program:
             checkpoint.save(ckpt_path, ts, host)
             last_ckpt = time.time()
 
+        def wall():  # seconds since this call started, in the train rows (a resumed run counts again from 0)
+            return round(time.time() - t_start, 2)
+
         def out_of_time():
             return cfg.stop_after_seconds is not None and time.time() - t_start > cfg.stop_after_seconds
 
@@ -310,7 +321,7 @@ class Program:
                     ts, met = self._pretrain(ts, demos, n)
                     done += n
                     bar.update(n)
-                    self._write_rows(self._rows("train", ts, met, {"phase": "pretrain"}))
+                    self._write_rows(self._rows("train", ts, met, {"phase": "pretrain", "wall_s": wall()}))
                     if time.time() - last_ckpt > p.checkpoint_seconds:
                         save()
                     if out_of_time():
@@ -339,7 +350,8 @@ class Program:
                           "charts/episode_return": np.asarray(met["return"]) / done,
                           "charts/episode_length": np.asarray(met["length"]) / done}
                 losses = {k: v for k, v in met.items() if k.startswith("loss/")}
-                self._write_rows(self._rows("train", ts, charts | losses, {"phase": "online"}, episodes < p.episodes))
+                self._write_rows(self._rows("train", ts, charts | losses, {"phase": "online", "wall_s": wall()},
+                                            episodes < p.episodes))
                 episodes = new
                 for point in p.eval_points:
                     if point == p.episodes:
@@ -406,6 +418,13 @@ class Program:
         (self.run_dir / "eval.json").write_text(json.dumps({"evaluations": evals, "table": out}, indent=2))
         (self.run_dir / "results.md").write_text(text + "\n")
         return {"table": text, "entries": out, "run_dir": str(self.run_dir)}
+
+
+def compiler_options(gpu_scheduling: str | None) -> dict | None:
+    """``jax.jit``'s compiler options for a :attr:`RunConfig.gpu_scheduling` value (None or 'default': XLA's own)."""
+    if gpu_scheduling in (None, "default"):
+        return None
+    return {"xla_gpu_command_buffer_scheduling_mode": gpu_scheduling}
 
 
 def estimate_buffer_bytes(learner: Learner) -> int:
