@@ -52,3 +52,21 @@ def test_sample_first_leaves_the_new_transition_out_of_its_own_update(env, sampl
     assert not jnp.array_equal(a.buffer.data.obs[16], b.buffer.data.obs[16])  # the transitions differ
     same = all(jnp.array_equal(x, y) for x, y in zip(jax.tree.leaves(a.nets), jax.tree.leaves(b.nets), strict=True))
     assert same == sample_first
+
+
+def test_online_chunk_statistics_add_up(env):
+    """The chunk's carried sums agree with the state: episodes ended, successes among them, losses where it learned."""
+    cfg = LearnerConfig(hidden=(8,), buffer_size=500, num_envs=8, learning_starts=100)
+    learner = Learner(env, cfg)
+    ts = learner.init(jax.random.PRNGKey(3), VARIANTS["maddpg"])
+    chunk = jax.jit(learner.online_chunk, static_argnums=2)
+    after, met = chunk(ts, None, 40, 10**9)
+    ended = int(after.episodes - ts.episodes)
+    assert ended > 0  # random forces end some of 8 envs' episodes in 40 steps (collisions)
+    assert float(met["episodes_done"]) == ended
+    assert 0 <= float(met["success"]) <= ended
+    assert ended <= float(met["length"]) <= 40 * 8
+    # Learning starts at iteration 13 (8 envs, 100 transitions): the losses average those 28 updates.
+    assert int(after.nets.updates) == 28
+    assert all(bool(jnp.isfinite(met[k])) and float(met[k]) != 0.0 for k in ("loss/critic", "loss/td", "loss/actor"))
+    assert float(met["loss/qfilter_kept"]) == 1.0  # no demonstrations: the filter keeps everything

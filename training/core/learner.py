@@ -23,6 +23,16 @@ from training.core import losses, optim
 from training.core.evaluate import rollout_metrics
 from training.core.networks import Actor, Critic, init_agents
 
+LOSS_METRICS = ("loss/critic", "loss/td", "loss/actor", "loss/pg", "loss/bc", "loss/qfilter_kept")
+"""The losses an update reports, each the mean over agents, in the order of :meth:`Learner.update`'s vector."""
+CHUNK_STATS = ("episodes_done", "success", "return", "length")
+"""Sums over an online chunk's ended episodes: how many ended, succeeded, their returns and lengths."""
+
+
+def loss_metrics(values: jax.Array) -> dict:
+    """The named losses from :meth:`Learner.update`'s vector (or a mean of such vectors)."""
+    return {name: values[..., i] for i, name in enumerate(LOSS_METRICS)}
+
 
 @dataclasses.dataclass(frozen=True)
 class LearnerConfig:
@@ -276,9 +286,7 @@ class Learner:
 
         (lc, td), gc = jax.value_and_grad(critic_loss, has_aux=True)(critic_i)
         (la, (pg, bc, kept)), ga = jax.value_and_grad(actor_loss, has_aux=True)(actor_i)
-        metrics = {"loss/critic": lc, "loss/td": td, "loss/actor": la, "loss/pg": pg, "loss/bc": bc,
-                   "loss/qfilter_kept": kept}
-        return ga, gc, metrics
+        return ga, gc, jnp.stack([lc, td, la, pg, bc, kept])  # in the order of LOSS_METRICS
 
     def sample(self, source: rb.BufferState, bc_source: rb.BufferState | None, key, size: int | None = None,
                appended: rb.Transition | None = None, count: int | None = None):
@@ -299,12 +307,15 @@ class Learner:
     def update(self, nets: Nets, batch: rb.Transition, bc_batch: rb.Transition | None, w: Weights, keep=True):
         """One update of every agent's actor and critic, each on its own minibatch, then soft targets.
 
+        Returns the new networks and the agents' mean losses, one vector in the order of ``LOSS_METRICS``
+        (:func:`loss_metrics` names them).
+
         ``bc_batch`` None: the BC term clones the minibatch itself (pretraining). Otherwise it is a
         demonstration minibatch (MARLwD's online phase). Batches come from :meth:`sample`.
         ``keep`` (a traced bool): where false, the networks come back unchanged (``optim`` says why the
         step selects its own results rather than this method selecting between old and new networks).
         """
-        ga, gc, metrics = jax.vmap(self._agent_losses, in_axes=(0, 0, 0, 0, 0, None, 0, None))(
+        ga, gc, per_agent = jax.vmap(self._agent_losses, in_axes=(0, 0, 0, 0, 0, None, 0, None))(
             jnp.arange(self.n), nets.actor, nets.critic, batch, bc_batch, nets.target_actor, nets.target_critic, w)
         keep = jnp.asarray(keep, bool)
         step = jax.vmap(functools.partial(optim.step, lr=self.cfg.lr), in_axes=(0, 0, 0, None))
@@ -315,7 +326,7 @@ class Learner:
                    target_actor=optim.soft_update(nets.target_actor, actor, keep, tau),
                    target_critic=optim.soft_update(nets.target_critic, critic, keep, tau),
                    updates=nets.updates + keep.astype(jnp.int32))
-        return new, jax.tree.map(jnp.mean, metrics)
+        return new, jnp.mean(per_agent, axis=0)
 
     # ---------------------------------------------------------------- phases
     @staticmethod
@@ -335,15 +346,16 @@ class Learner:
         s = ts.switches
         w = self.weights(s, "pretrain")
 
-        def body(ts, _):
+        def body(carry, _):
+            ts, total = carry
             key, k = jax.random.split(ts.key)
             on = s.pretrain > 0
-            nets, metrics = self.update(ts.nets, *self.sample(demos, None, k, self.cfg.pretrain_batch_size), w, on)
-            return ts.replace(key=key, nets=nets,
-                              pretrain_steps=ts.pretrain_steps + on.astype(jnp.int32)), metrics
+            nets, losses_ = self.update(ts.nets, *self.sample(demos, None, k, self.cfg.pretrain_batch_size), w, on)
+            ts = ts.replace(key=key, nets=nets, pretrain_steps=ts.pretrain_steps + on.astype(jnp.int32))
+            return (ts, total + losses_), None
 
-        ts, metrics = jax.lax.scan(body, ts, None, length=steps)
-        return ts, jax.tree.map(jnp.mean, metrics)
+        (ts, total), _ = jax.lax.scan(body, (ts, jnp.zeros(len(LOSS_METRICS))), None, length=steps)
+        return ts, loss_metrics(total / steps)
 
     def noise_std(self, episodes, total_episodes):
         frac = jnp.clip(episodes / jnp.maximum(total_episodes, 1), 0.0, 1.0)
@@ -357,12 +369,11 @@ class Learner:
         """
         k = self.cfg.updates_per_iteration
         if k == 0:  # ``batches`` holds one unused minibatch
-            shapes = jax.eval_shape(lambda: self.update(nets, *jax.tree.map(lambda x: x[0], batches), w)[1])
-            return nets, jax.tree.map(lambda m: jnp.zeros(m.shape, m.dtype), shapes)
+            return nets, jnp.zeros(len(LOSS_METRICS))
         if k == 1:
             return self.update(nets, *jax.tree.map(lambda x: x[0], batches), w, learn)
         nets, met = jax.lax.scan(lambda nets, b: self.update(nets, *b, w, learn), nets, batches)
-        return nets, jax.tree.map(lambda m: jnp.mean(m, axis=0), met)
+        return nets, jnp.mean(met, axis=0)
 
     def online_chunk(self, ts: TrainState, demos: rb.BufferState | None, iterations: int, total_episodes):
         """``iterations`` online iterations (Algorithm 1, second loop); a run stops at ``total_episodes``.
@@ -393,7 +404,8 @@ class Learner:
         xs = jax.vmap(draws)(jax.random.split(k_chunk, iterations))
         step = jax.vmap(env.step_autoreset_to, in_axes=(0, 0, 0, None))
 
-        def iteration(ts, x):
+        def iteration(carry, x):
+            ts, total = carry
             noise, fresh, k_upd = x
             active = ts.episodes < total_episodes
             obs = ts.env_state.obs
@@ -424,19 +436,21 @@ class Learner:
                 episodes=ts.episodes + jnp.where(active, done.sum(), 0).astype(jnp.int32),
                 env_steps=ts.env_steps + jnp.where(active, cfg.num_envs, 0).astype(jnp.int32),
             )
-            stats = {
-                "episodes_done": jnp.where(active, done.sum(), 0),
-                "success": jnp.where(active, (done & out.info["success"]).sum(), 0),
-                "return": jnp.where(active, jnp.where(done, out.info["episode/return"], 0.0).sum(), 0.0),
-                "length": jnp.where(active, jnp.where(done, out.info["episode/length"], 0).sum(), 0),
-            }
-            return new, (stats, met, learn)
+            # The chunk's statistics are sums carried in one vector. As the scan's per-iteration outputs
+            # they cost the GPU loop body a reduction and a write per metric and iteration: about 20 of
+            # its 174 kernels (benchmarks/iteration_latency_gpu.md).
+            ended = done & active
+            stats = jnp.stack([ended.sum(), (ended & out.info["success"]).sum(),
+                               jnp.where(ended, out.info["episode/return"], 0.0).sum(),
+                               jnp.where(ended, out.info["episode/length"], 0).sum()]).astype(jnp.float32)
+            return (new, total + jnp.concatenate([stats, learn[None], jnp.where(learn, met, 0.0)])), None
 
-        ts, (stats, met, learned) = jax.lax.scan(iteration, ts, xs)
+        size = len(CHUNK_STATS) + 1 + len(LOSS_METRICS)
+        (ts, total), _ = jax.lax.scan(iteration, (ts, jnp.zeros(size)), xs)
         ts = ts.replace(key=key)
+        stats, learned, met = jnp.split(total, [len(CHUNK_STATS), len(CHUNK_STATS) + 1])
         # Loss metrics: the mean over the iterations that made updates.
-        met = jax.tree.map(lambda m: jnp.sum(m * learned) / jnp.maximum(learned.sum(), 1), met)
-        return ts, jax.tree.map(jnp.sum, stats) | met
+        return ts, dict(zip(CHUNK_STATS, stats, strict=True)) | loss_metrics(met / jnp.maximum(learned, 1))
 
     def evaluate(self, ts: TrainState, key: jax.Array, num_episodes: int):
         """Noise-free episodes of the current actors: success rate, return, flock distance, length, force."""
