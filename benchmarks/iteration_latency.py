@@ -83,8 +83,11 @@ def iteration_timer(env, cfg: LearnerConfig, runs: int, iterations: int, hlo_out
         hlo = onl.lower(ts, None, iterations, 10**9).compile().as_text()
         Path(hlo_out).write_text(hlo)
         ops = report.loop_body_ops(hlo, cfg.buffer_size)
-        Path(hlo_out).with_suffix(".ops.json").write_text(json.dumps(dict(ops.most_common()), indent=1))
-        print(f"loop body: {sum(ops.values())} instructions: {dict(ops.most_common(12))}", flush=True)
+        chain = report.loop_body_chain(hlo, cfg.buffer_size)
+        Path(hlo_out).with_suffix(".ops.json").write_text(json.dumps(dict(ops.most_common()) | {"longest chain": chain},
+                                                                      indent=1))
+        print(f"loop body: {sum(ops.values())} instructions, the longest chain of dependent ones {chain}: "
+              f"{dict(ops.most_common(12))}", flush=True)
     ts, _ = onl(ts, None, max(iterations, cfg.learning_starts // cfg.num_envs + 1), 10**9)  # past learning_starts
     snapshot = np.concatenate([np.ravel(x) for x in jax.tree.leaves(ts.nets.actor)])
     state = {"ts": ts}
@@ -204,7 +207,8 @@ def main():
     ap.add_argument("--only-flags", action="store_true",
                     help="time the iteration, --baseline and --xla-flags rows only, not its parts")
     ap.add_argument("--hlo-out", type=str, default=None,
-                    help="write the 1-run chunk's compiled HLO to this file, its loop body's instructions by kind beside it")
+                    help="write the 1-run chunk's compiled HLO to this file (the sample-first one beside it), its loop "
+                         "body's instructions by kind and longest dependency chain beside each")
     ap.add_argument("--out", type=str, default=None)
     args = ap.parse_args()
     env = mjflock.make("flocking")
@@ -244,8 +248,9 @@ def main():
     # In-process rows are compiled first, then timed round-robin (one chunk of each per round, the best
     # kept), so that a slow spell of a shared machine falls on every row alike rather than on a few.
     first = dataclasses.replace(paper, sample_first=True)
+    hlo_first = args.hlo_out and str(Path(args.hlo_out).with_suffix(".sample_first.txt"))
     timers = [("iteration (1 env, 1 update per agent)", iteration_timer(env, paper, 1, args.iterations, args.hlo_out), 1, 1),
-              (SAMPLE_FIRST, iteration_timer(env, first, 1, args.iterations), 1, 1)]
+              (SAMPLE_FIRST, iteration_timer(env, first, 1, args.iterations, hlo_first), 1, 1)]
     agreement = {}  # a scheduling mode's iteration against the default's, same config and warm-up
     for mode in args.scheduling:
         for label, cfg, base in [("iteration", paper, timers[0]), (SAMPLE_FIRST, first, timers[1])]:

@@ -36,13 +36,8 @@ def write(text: str, header: str, rows: list[dict], out: str | None, quiet: bool
 _SKIP = {"parameter", "get-tuple-element", "tuple", "constant", "bitcast"}
 
 
-def loop_body_ops(hlo: str, carry_dim: int) -> collections.Counter:
-    """The instructions of a compiled program's main loop body by kind: what an iteration launches.
-
-    The main loop is the ``while`` whose carry has an array with a dimension of ``carry_dim`` (the replay
-    buffer's capacity, say). Custom calls count by target (``__cublas$gemm`` on a GPU), loops and
-    conditionals nested in the body count with their own bodies' instructions under ``nested ...``.
-    """
+def _computations(hlo: str) -> dict[str, list[str]]:
+    """Each computation's instruction lines by name."""
     comps, cur = {}, None
     for line in hlo.splitlines():
         head = re.match(r"^(?:ENTRY )?%?([\w.\-]+) ", line)
@@ -50,9 +45,46 @@ def loop_body_ops(hlo: str, carry_dim: int) -> collections.Counter:
             cur = comps.setdefault(head.group(1), [])
         elif cur is not None:
             cur.append(line)
+    return comps
+
+
+def _main_loop_body(comps: dict[str, list[str]], carry_dim: int) -> str | None:
+    """The body of the outermost ``while`` whose carry has an array with a dimension of ``carry_dim``."""
     dim = has_dim(carry_dim)
     bodies = [re.search(r"body=%?([\w.\-]+)", line).group(1) for lines in comps.values() for line in lines
               if " while(" in line and dim.search(line.split(" while(")[0])]
+    return bodies[-1] if bodies else None  # the outermost such loop is printed last
+
+
+def loop_body_chain(hlo: str, carry_dim: int) -> int:
+    """The longest chain of dependent instructions in the main loop body (see :func:`loop_body_ops`).
+
+    What a GPU that runs independent kernels side by side (``--gpu-scheduling CONCURRENT``) must still
+    run one after another: a lower bound on the kernels' count per iteration, from data dependencies
+    only (an in-place write that must wait for the old value's readers can lengthen it).
+    """
+    comps = _computations(hlo)
+    body = _main_loop_body(comps, carry_dim)
+    depth: dict[str, int] = {}
+    for line in comps.get(body, []):
+        m = re.match(r"\s*(?:ROOT )?%([\w.\-]+) = .*? ([a-z][\w\-]*)\((.*)", line)
+        if not m:
+            continue
+        name, op, rest = m.groups()
+        operands = re.findall(r"%([\w.\-]+)", rest.split("), ")[0])
+        depth[name] = max((depth.get(o, 0) for o in operands), default=0) + (op not in _SKIP)
+    return max(depth.values(), default=0)
+
+
+def loop_body_ops(hlo: str, carry_dim: int) -> collections.Counter:
+    """The instructions of a compiled program's main loop body by kind: what an iteration launches.
+
+    The main loop is the ``while`` whose carry has an array with a dimension of ``carry_dim`` (the replay
+    buffer's capacity, say). Custom calls count by target (``__cublas$gemm`` on a GPU), loops and
+    conditionals nested in the body count with their own bodies' instructions under ``nested ...``.
+    """
+    comps = _computations(hlo)
+    body = _main_loop_body(comps, carry_dim)
     counts: collections.Counter = collections.Counter()
 
     def visit(name, prefix):
@@ -71,6 +103,6 @@ def loop_body_ops(hlo: str, carry_dim: int) -> collections.Counter:
                 for sub in re.findall(r"%?([\w.\-]+)", group):
                     visit(sub, "nested ")
 
-    for body in bodies[-1:]:  # the outermost such loop is printed last
+    if body is not None:
         visit(body, "")
     return counts
