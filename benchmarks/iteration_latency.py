@@ -81,6 +81,7 @@ def iteration_timer(env, cfg: LearnerConfig, runs: int, iterations: int, hlo_out
                   compiler_options=scheduling(mode))
     if hlo_out:
         hlo = onl.lower(ts, None, iterations, 10**9).compile().as_text()
+        Path(hlo_out).parent.mkdir(parents=True, exist_ok=True)
         Path(hlo_out).write_text(hlo)
         ops = report.loop_body_ops(hlo, cfg.buffer_size)
         chain = report.loop_body_chain(hlo, cfg.buffer_size)

@@ -60,3 +60,21 @@ def test_written_after_changes_no_value_even_for_non_finite_reads():
         reads = _batch([read])
         tied = jax.jit(rb.written_after)(batch, reads)
         jax.tree.map(np.testing.assert_array_equal, tied, batch)
+
+
+def test_indices_from_bits_cover_the_rows_uniformly():
+    bits = jax.random.bits(jax.random.PRNGKey(0), (300_000,), jnp.uint32)
+    idx = np.asarray(rb.indices(bits, jnp.int32(7)))
+    assert idx.min() == 0 and idx.max() == 6
+    counts = np.bincount(idx, minlength=7)
+    assert np.all(np.abs(counts / idx.size - 1 / 7) < 0.003)  # about 5 standard deviations
+    assert np.all(np.asarray(rb.indices(bits[:10], jnp.int32(0))) == 0)  # an empty buffer reads row 0
+
+
+def test_gather_appended_equals_gathering_after_the_write():
+    state = rb.add(rb.init(jax.tree.map(lambda x: x[0], _batch([0.0])), capacity=7), _batch([1, 2, 3, 4, 5]))
+    new = _batch([6, 7, 8])
+    bits = jax.random.bits(jax.random.PRNGKey(1), (3, 64), jnp.uint32)
+    idx = rb.indices(bits, rb.appended_size(state, new))
+    assert int(rb.appended_size(state, new)) == 7
+    jax.tree.map(np.testing.assert_array_equal, rb.gather_appended(state, new, idx), rb.gather(rb.add(state, new), idx))

@@ -53,7 +53,20 @@ def add(state: BufferState, batch: Transition) -> BufferState:
 
 def sample(state: BufferState, key: jax.Array, shape: tuple[int, ...]) -> Transition:
     """Uniform sample (with replacement) of valid rows; ``shape`` e.g. (agents, minibatch)."""
-    idx = jax.random.randint(key, shape, 0, jnp.maximum(state.size, 1))
+    return gather(state, jax.random.randint(key, shape, 0, jnp.maximum(state.size, 1)))
+
+
+def indices(bits: jax.Array, size) -> jax.Array:
+    """Row indices in [0, size) from random uint32 ``bits`` drawn beforehand (``jax.random.bits``).
+
+    ``bits % size``: each row's chance is 1/size within a relative size/2**32 (7e-5 at 300,000 rows).
+    A loop that draws its bits for many steps at once keeps the random-number kernels out of each step.
+    """
+    return (bits % jnp.maximum(size, 1).astype(jnp.uint32)).astype(jnp.int32)
+
+
+def gather(state: BufferState, idx: jax.Array) -> Transition:
+    """The rows ``idx`` (any shape) of the buffer."""
     return jax.tree.map(lambda buf: buf[idx], state.data)
 
 
@@ -71,12 +84,27 @@ def sample_appended(state: BufferState, batch: Transition, key: jax.Array, shape
     result instead, the write is fused into the gather and XLA keeps the old buffer alive beside the
     new one, copying all of it every step (``benchmarks/train_throughput.py`` counts such copies).
     """
+    size = appended_size(state, batch)
+    return gather_appended(state, batch, jax.random.randint(key, shape, 0, jnp.maximum(size, 1)))
+
+
+def appended_size(state: BufferState, batch: Transition) -> jax.Array:
+    """The buffer's size once ``batch`` is added."""
+    return jnp.minimum(state.size + _appendable(state, batch), jax.tree.leaves(state.data)[0].shape[0])
+
+
+def _appendable(state: BufferState, batch: Transition) -> int:
     capacity = jax.tree.leaves(state.data)[0].shape[0]
     b = jax.tree.leaves(batch)[0].shape[0]
     if b > capacity:
         raise ValueError(f"cannot append {b} transitions to a buffer of capacity {capacity}.")
-    size = jnp.minimum(state.size + b, capacity)
-    idx = jax.random.randint(key, shape, 0, jnp.maximum(size, 1))
+    return b
+
+
+def gather_appended(state: BufferState, batch: Transition, idx: jax.Array) -> Transition:
+    """``gather(add(state, batch), idx)``, reading the appended rows from ``batch`` (see :func:`sample_appended`)."""
+    b = _appendable(state, batch)
+    capacity = jax.tree.leaves(state.data)[0].shape[0]
     offset = (idx - state.insert) % capacity
     fresh = offset < b
     pick = jnp.minimum(offset, b - 1)

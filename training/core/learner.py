@@ -295,14 +295,26 @@ class Learner:
         ``appended``: transitions to sample as if already added to ``source`` (:func:`buffer.sample_appended`).
         ``count``: that many minibatches at once, along a new leading axis.
         """
-        k_b, k_d = jax.random.split(key)
         lead = () if count is None else (count,)
-        shape = lead + (self.n, size or self.cfg.batch_size)
-        rows = rb.sample(source, k_b, shape) if appended is None else rb.sample_appended(source, appended, k_b, shape)
+        return self.gather(source, bc_source, *self.minibatch_bits(key, bc_source is not None, size, lead), appended)
+
+    def minibatch_bits(self, key, demos: bool, size: int | None = None, lead: tuple[int, ...] = ()):
+        """The random bits of :meth:`sample`'s minibatches (and of a demonstration one if ``demos``), for :meth:`gather`."""
+        k_b, k_d = jax.random.split(key)
+        bits = jax.random.bits(k_b, lead + (self.n, size or self.cfg.batch_size), jnp.uint32)
+        return bits, jax.random.bits(k_d, lead + (self.n, self.cfg.demo_batch), jnp.uint32) if demos else None
+
+    def gather(self, source: rb.BufferState, bc_source: rb.BufferState | None, bits, demo_bits,
+               appended: rb.Transition | None = None):
+        """:meth:`sample`'s minibatches from bits drawn beforehand (:meth:`minibatch_bits`): uniform over the rows."""
+        if appended is None:
+            rows = rb.gather(source, rb.indices(bits, source.size))
+        else:
+            rows = rb.gather_appended(source, appended, rb.indices(bits, rb.appended_size(source, appended)))
         batch = self._scaled(rows)
         if bc_source is None:
             return batch, None
-        return batch, self._scaled(rb.sample(bc_source, k_d, lead + (self.n, self.cfg.demo_batch)))
+        return batch, self._scaled(rb.gather(bc_source, rb.indices(demo_bits, bc_source.size)))
 
     def update(self, nets: Nets, batch: rb.Transition, bc_batch: rb.Transition | None, w: Weights, keep=True):
         """One update of every agent's actor and critic, each on its own minibatch, then soft targets.
@@ -387,26 +399,30 @@ class Learner:
         w = self.weights(ts.switches, "online", self.cfg.demo_td)
         env, cfg = self.env, self.cfg
         # The chunk's randomness that needs nothing from the loop is drawn up front, in one batched call:
-        # the exploration noise, and the layouts and first states (rangefinder readings, observation) of
-        # the episodes that may start at each iteration (the draw is most of a reset's cost). The
+        # the exploration noise, the minibatches' random bits (their rows follow from the buffer's size
+        # in the loop), and the layouts and first states (rangefinder readings, observation) of the
+        # episodes that may start at each iteration (the draw is most of a reset's cost). The
         # sequential loop, whose latency sets the GPU time of the paper's 20M iterations, then holds no
         # reset but a select: on this CPU an autoreset step at one env cost 100 us with the draw inside
         # and 24 us without; making the first state beforehand too took it from 21 to 16 us in one call
         # (benchmarks/iteration_latency_cpu.md).
         key, k_chunk = jax.random.split(ts.key)
 
+        count = max(cfg.updates_per_iteration, 1)
+
         def draws(k):
             k_noise, k_env, k_upd = jax.random.split(k, 3)
             layouts = jax.vmap(env.draw, in_axes=(0, None))(jax.random.split(k_env, cfg.num_envs), self.params)
             fresh = jax.vmap(env.reset_from, in_axes=(0, None))(layouts, self.params)
-            return jax.random.normal(k_noise, (cfg.num_envs, self.n, 2)), fresh, k_upd
+            bits = self.minibatch_bits(k_upd, demos is not None, lead=(count,))
+            return jax.random.normal(k_noise, (cfg.num_envs, self.n, 2)), fresh, bits
 
         xs = jax.vmap(draws)(jax.random.split(k_chunk, iterations))
         step = jax.vmap(env.step_autoreset_to, in_axes=(0, 0, 0, None))
 
         def iteration(carry, x):
             ts, total = carry
-            noise, fresh, k_upd = x
+            noise, fresh, bits = x
             active = ts.episodes < total_episodes
             obs = ts.env_state.obs
             std = self.noise_std(ts.episodes, total_episodes)
@@ -422,9 +438,7 @@ class Learner:
             # iteration at 300,000 rows); without the order, XLA copies it to be safe.
             # ``benchmarks/train_throughput.py`` and tests/training/test_learner.py count such copies.
             # With ``sample_first`` the minibatches come from the buffer without ``tr``, which waits for them alike.
-            count = max(cfg.updates_per_iteration, 1)
-            appended = None if cfg.sample_first else tr
-            batches = self.sample(ts.buffer, demos, k_upd, appended=appended, count=count)
+            batches = self.gather(ts.buffer, demos, *bits, None if cfg.sample_first else tr)
             buffer = rb.add(ts.buffer, rb.written_after(tr, batches))
             # Only the networks are frozen once a run has its episodes: masking the buffer would copy it.
             sampled = ts.buffer if cfg.sample_first else buffer
