@@ -358,15 +358,19 @@ class Learner:
         s = ts.switches
         w = self.weights(s, "pretrain")
 
-        def body(carry, _):
-            ts, total = carry
-            key, k = jax.random.split(ts.key)
-            on = s.pretrain > 0
-            nets, losses_ = self.update(ts.nets, *self.sample(demos, None, k, self.cfg.pretrain_batch_size), w, on)
-            ts = ts.replace(key=key, nets=nets, pretrain_steps=ts.pretrain_steps + on.astype(jnp.int32))
-            return (ts, total + losses_), None
+        on = s.pretrain > 0
+        # The minibatches' random bits for the whole chunk, drawn at once (as in online_chunk): a key
+        # split and a draw per update would be a chain of random-number kernels through the loop.
+        key, k_chunk = jax.random.split(ts.key)
+        bits = self.minibatch_bits(k_chunk, False, self.cfg.pretrain_batch_size, (steps,))[0]
 
-        (ts, total), _ = jax.lax.scan(body, (ts, jnp.zeros(len(LOSS_METRICS))), None, length=steps)
+        def body(carry, b):
+            nets, total = carry
+            nets, losses_ = self.update(nets, *self.gather(demos, None, b, None), w, on)
+            return (nets, total + losses_), None
+
+        (nets, total), _ = jax.lax.scan(body, (ts.nets, jnp.zeros(len(LOSS_METRICS))), bits)
+        ts = ts.replace(key=key, nets=nets, pretrain_steps=ts.pretrain_steps + steps * on.astype(jnp.int32))
         return ts, loss_metrics(total / steps)
 
     def noise_std(self, episodes, total_episodes):
