@@ -138,11 +138,22 @@ def test_truncated_episodes_bootstrap_from_their_last_observation(program):
     (["--variants", "nope"], "unknown variant"),
     (["--protocol.episodes", "0"], "episodes"),
     (["--preset", "huge"], "unknown --preset"),
+    (["--gpu-scheduling", "BOGUS"], "--gpu-scheduling"),
 ])
 def test_cli_refuses_nonsense(args, message):
     p = subprocess.run([sys.executable, "-m", "training.pwd", *args], capture_output=True, text=True, timeout=120)
     assert p.returncode != 0
     assert message in p.stderr and "Traceback" not in p.stderr
+
+
+def test_gpu_scheduling_reaches_the_compiler():
+    """XLA itself refuses a mode it does not know: the option is passed to it, not dropped (a CPU keeps the field)."""
+    from training.core.runner import compiler_options
+
+    assert compiler_options("default") is None
+    assert int(jax.jit(lambda x: x + 1, compiler_options=compiler_options("CONCURRENT"))(1)) == 2
+    with pytest.raises(Exception, match="not a valid enum value"):
+        jax.jit(lambda x: x + 2, compiler_options=compiler_options("NO_SUCH_MODE"))(1)
 
 
 def test_cli_help_documents_options():
