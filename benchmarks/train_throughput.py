@@ -93,7 +93,8 @@ def main():
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--buffer-size", type=int, default=300_000, help="replay capacity per run (the paper: 300,000)")
     ap.add_argument("--sample-first", action="store_true", help="LearnerConfig.sample_first (minibatches before the store)")
-    ap.add_argument("--gpu-scheduling", type=str, default=None, help="RunConfig.gpu_scheduling, e.g. CONCURRENT")
+    ap.add_argument("--gpu-scheduling", type=str, default=None, choices=["LHS", "CONCURRENT", "SERIALIZE"],
+                    help="RunConfig.gpu_scheduling (default: XLA's own)")
     ap.add_argument("--out", type=str, default=None)
     args = ap.parse_args()
     env = mjflock.make("flocking")

@@ -292,7 +292,7 @@ class Learner:
                appended: rb.Transition | None = None, count: int | None = None):
         """Every agent's own minibatch (leaves (n, size or M, ...)), scaled; and a demonstration one if ``bc_source``.
 
-        ``appended``: transitions to sample as if already added to ``source`` (:func:`buffer.sample_appended`).
+        ``appended``: transitions to sample as if already added to ``source`` (:func:`buffer.gather_appended`).
         ``count``: that many minibatches at once, along a new leading axis.
         """
         lead = () if count is None else (count,)
