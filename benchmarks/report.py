@@ -11,7 +11,7 @@ from pathlib import Path
 
 import jax
 
-from training.core.hlo import has_dim
+from training.core.hlo import computations, main_loop_body
 
 
 def timed(fn, reps: int) -> tuple[float, float]:
@@ -36,26 +36,6 @@ def write(text: str, header: str, rows: list[dict], out: str | None, quiet: bool
 _SKIP = {"parameter", "get-tuple-element", "tuple", "constant", "bitcast"}
 
 
-def _computations(hlo: str) -> dict[str, list[str]]:
-    """Each computation's instruction lines by name."""
-    comps, cur = {}, None
-    for line in hlo.splitlines():
-        head = re.match(r"^(?:ENTRY )?%?([\w.\-]+) ", line)
-        if head and line.rstrip().endswith("{"):
-            cur = comps.setdefault(head.group(1), [])
-        elif cur is not None:
-            cur.append(line)
-    return comps
-
-
-def _main_loop_body(comps: dict[str, list[str]], carry_dim: int) -> str | None:
-    """The body of the outermost ``while`` whose carry has an array with a dimension of ``carry_dim``."""
-    dim = has_dim(carry_dim)
-    bodies = [re.search(r"body=%?([\w.\-]+)", line).group(1) for lines in comps.values() for line in lines
-              if " while(" in line and dim.search(line.split(" while(")[0])]
-    return bodies[-1] if bodies else None  # the outermost such loop is printed last
-
-
 def loop_body_chain(hlo: str, carry_dim: int) -> int:
     """The longest chain of dependent instructions in the main loop body (see :func:`loop_body_ops`).
 
@@ -63,8 +43,8 @@ def loop_body_chain(hlo: str, carry_dim: int) -> int:
     run one after another: a lower bound on the kernels' count per iteration, from data dependencies
     only (an in-place write that must wait for the old value's readers can lengthen it).
     """
-    comps = _computations(hlo)
-    body = _main_loop_body(comps, carry_dim)
+    comps = computations(hlo)
+    body = main_loop_body(comps, carry_dim)
     depth: dict[str, int] = {}
     for line in comps.get(body, []):
         m = re.match(r"\s*(?:ROOT )?%([\w.\-]+) = .*? ([a-z][\w\-]*)\((.*)", line)
@@ -83,8 +63,8 @@ def loop_body_ops(hlo: str, carry_dim: int) -> collections.Counter:
     buffer's capacity, say). Custom calls count by target (``__cublas$gemm`` on a GPU), loops and
     conditionals nested in the body count with their own bodies' instructions under ``nested ...``.
     """
-    comps = _computations(hlo)
-    body = _main_loop_body(comps, carry_dim)
+    comps = computations(hlo)
+    body = main_loop_body(comps, carry_dim)
     counts: collections.Counter = collections.Counter()
 
     def visit(name, prefix):

@@ -2,16 +2,19 @@
 minibatches come from."""
 
 
+import re
+
 import jax
 import jax.numpy as jnp
 import pytest
 
 from training.core import buffer as rb
-from training.core.hlo import copies_with_dim
+from training.core.hlo import computations, copies_with_dim, has_dim, main_loop_body
 from training.core.learner import Learner, LearnerConfig
 from training.variants import VARIANTS, stacked
 
 CAPACITY = 3_001  # a size no other array of the program has
+ITERATIONS = 23  # a chunk length no other dimension of the program has
 
 
 @pytest.mark.parametrize("num_envs, updates, sample_first", [(1, 1, False), (4, 2, False), (1, 1, True)])
@@ -25,9 +28,16 @@ def test_online_chunk_writes_the_buffer_in_place(env, num_envs, updates, sample_
     ts = jax.eval_shape(jax.vmap(learner.init), jax.vmap(jax.random.PRNGKey)(jnp.arange(2)), switches)
     demos = rb.from_arrays(jax.tree.map(lambda x: jnp.zeros((50,) + x.shape, x.dtype), learner.example))
     chunk = jax.jit(jax.vmap(learner.online_chunk, in_axes=(0, None, None, None)), static_argnums=2, donate_argnums=0)
-    hlo = chunk.lower(ts, demos, 3, 10**9).compile().as_text()
+    hlo = chunk.lower(ts, demos, ITERATIONS, 10**9).compile().as_text()
     copies = copies_with_dim(hlo, CAPACITY)
     assert not copies, copies[:3]
+    # Nothing in the loop body is shaped by the chunk's length: no statistic is stacked per iteration (at
+    # 771687c, 11 such writes per iteration; learner.online_chunk carries sums instead).
+    body = computations(hlo)[main_loop_body(computations(hlo), CAPACITY)]
+    sized = has_dim(ITERATIONS)
+    stacked_out = [line for line in body if "=" in line and sized.search(line.split("=", 1)[1].split("(")[0])
+                   and not re.search(r"= .*? (parameter|get-tuple-element|tuple|bitcast|constant)\(", line)]
+    assert not stacked_out, stacked_out[:3]
 
 
 @pytest.mark.parametrize("sample_first", [False, True])
