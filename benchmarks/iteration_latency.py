@@ -206,7 +206,8 @@ def main():
                          "and update under, in this process")
     ap.add_argument("--only-iteration", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--only-flags", action="store_true",
-                    help="time the iteration, --baseline and --xla-flags rows only, not its parts")
+                    help="time the iteration (both orders, and under --scheduling), --baseline and --xla-flags rows "
+                         "only, not its parts")
     ap.add_argument("--hlo-out", type=str, default=None,
                     help="write the 1-run chunk's compiled HLO to this file (the sample-first one beside it), its loop "
                          "body's instructions by kind and longest dependency chain beside each")
@@ -293,7 +294,7 @@ def main():
         row("iteration again, after the subprocess rows", best_us(timers[0][1], args.reps))
     if agreement:
         rows.append({"what": "agreement (max |actor parameter difference| after the warm-up chunk, vs XLA's default)",
-                     "runs": 1, "us": float("nan"), "us_per_transition": float("nan"), "agreement": agreement})
+                     "agreement": agreement})
     report.write(table(), header, rows, args.out)
 
 
