@@ -38,19 +38,20 @@ def test_capacity_must_be_positive():
         rb.init(jax.tree.map(lambda x: x[0], _batch([0.0])), capacity=0)
 
 
-def test_sample_appended_equals_sampling_after_the_write():
+def test_gather_appended_equals_gathering_after_the_write():
     """Row for row, across the wrap-around: the new rows come from the batch, the rest from the buffer."""
     state = rb.init(jax.tree.map(lambda x: x[0], _batch([0.0])), capacity=7)
     state = rb.add(state, _batch([1, 2, 3, 4, 5]))
     new = _batch([6, 7, 8])  # rows 5, 6 and (wrapped) 0
+    assert int(rb.appended_size(state, new)) == 7
     for seed in range(5):
-        key = jax.random.PRNGKey(seed)
-        after = rb.sample(rb.add(state, new), key, (3, 64))
-        appended = rb.sample_appended(state, new, key, (3, 64))
-        jax.tree.map(np.testing.assert_array_equal, appended, after)
+        bits = jax.random.bits(jax.random.PRNGKey(seed), (3, 64), jnp.uint32)
+        idx = rb.indices(bits, rb.appended_size(state, new))
+        appended = rb.gather_appended(state, new, idx)
+        jax.tree.map(np.testing.assert_array_equal, appended, rb.gather(rb.add(state, new), idx))
         assert 8.0 in np.asarray(appended.reward)  # the wrapped row is drawn, from the batch
     with pytest.raises(ValueError, match="capacity"):
-        rb.sample_appended(state, _batch(range(8)), jax.random.PRNGKey(0), (4,))
+        rb.gather_appended(state, _batch(range(8)), jnp.zeros((4,), jnp.int32))
 
 
 def test_written_after_changes_no_value_even_for_non_finite_reads():
@@ -69,12 +70,3 @@ def test_indices_from_bits_cover_the_rows_uniformly():
     counts = np.bincount(idx, minlength=7)
     assert np.all(np.abs(counts / idx.size - 1 / 7) < 0.003)  # about 5 standard deviations
     assert np.all(np.asarray(rb.indices(bits[:10], jnp.int32(0))) == 0)  # an empty buffer reads row 0
-
-
-def test_gather_appended_equals_gathering_after_the_write():
-    state = rb.add(rb.init(jax.tree.map(lambda x: x[0], _batch([0.0])), capacity=7), _batch([1, 2, 3, 4, 5]))
-    new = _batch([6, 7, 8])
-    bits = jax.random.bits(jax.random.PRNGKey(1), (3, 64), jnp.uint32)
-    idx = rb.indices(bits, rb.appended_size(state, new))
-    assert int(rb.appended_size(state, new)) == 7
-    jax.tree.map(np.testing.assert_array_equal, rb.gather_appended(state, new, idx), rb.gather(rb.add(state, new), idx))

@@ -76,18 +76,6 @@ def from_arrays(data: Transition) -> BufferState:
     return BufferState(data, jnp.int32(0), jnp.int32(n))
 
 
-def sample_appended(state: BufferState, batch: Transition, key: jax.Array, shape: tuple[int, ...]) -> Transition:
-    """``sample(add(state, batch), key, shape)``, reading the appended rows from ``batch``, not from the buffer.
-
-    Equal to sampling the buffer after the write, row for row. It lets a training step gather its
-    minibatch from the buffer as it was and write the new rows in place: gathered from ``add``'s
-    result instead, the write is fused into the gather and XLA keeps the old buffer alive beside the
-    new one, copying all of it every step (``benchmarks/train_throughput.py`` counts such copies).
-    """
-    size = appended_size(state, batch)
-    return gather_appended(state, batch, jax.random.randint(key, shape, 0, jnp.maximum(size, 1)))
-
-
 def appended_size(state: BufferState, batch: Transition) -> jax.Array:
     """The buffer's size once ``batch`` is added."""
     return jnp.minimum(state.size + _appendable(state, batch), jax.tree.leaves(state.data)[0].shape[0])
@@ -102,7 +90,13 @@ def _appendable(state: BufferState, batch: Transition) -> int:
 
 
 def gather_appended(state: BufferState, batch: Transition, idx: jax.Array) -> Transition:
-    """``gather(add(state, batch), idx)``, reading the appended rows from ``batch`` (see :func:`sample_appended`)."""
+    """``gather(add(state, batch), idx)``, reading the appended rows from ``batch``, not from the buffer.
+
+    Equal to gathering from the buffer after the write, row for row. It lets a training step gather its
+    minibatch from the buffer as it was and write the new rows in place: gathered from ``add``'s
+    result instead, the write is fused into the gather and XLA keeps the old buffer alive beside the
+    new one, copying all of it every step (``benchmarks/train_throughput.py`` counts such copies).
+    """
     b = _appendable(state, batch)
     capacity = jax.tree.leaves(state.data)[0].shape[0]
     offset = (idx - state.insert) % capacity

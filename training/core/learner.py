@@ -288,15 +288,9 @@ class Learner:
         (la, (pg, bc, kept)), ga = jax.value_and_grad(actor_loss, has_aux=True)(actor_i)
         return ga, gc, jnp.stack([lc, td, la, pg, bc, kept])  # in the order of LOSS_METRICS
 
-    def sample(self, source: rb.BufferState, bc_source: rb.BufferState | None, key, size: int | None = None,
-               appended: rb.Transition | None = None, count: int | None = None):
-        """Every agent's own minibatch (leaves (n, size or M, ...)), scaled; and a demonstration one if ``bc_source``.
-
-        ``appended``: transitions to sample as if already added to ``source`` (:func:`buffer.gather_appended`).
-        ``count``: that many minibatches at once, along a new leading axis.
-        """
-        lead = () if count is None else (count,)
-        return self.gather(source, bc_source, *self.minibatch_bits(key, bc_source is not None, size, lead), appended)
+    def sample(self, source: rb.BufferState, bc_source: rb.BufferState | None, key, size: int | None = None):
+        """Every agent's own minibatch (leaves (n, size or M, ...)), scaled; and a demonstration one if ``bc_source``."""
+        return self.gather(source, bc_source, *self.minibatch_bits(key, bc_source is not None, size))
 
     def minibatch_bits(self, key, demos: bool, size: int | None = None, lead: tuple[int, ...] = ()):
         """The random bits of :meth:`sample`'s minibatches (and of a demonstration one if ``demos``), for :meth:`gather`."""
@@ -306,7 +300,10 @@ class Learner:
 
     def gather(self, source: rb.BufferState, bc_source: rb.BufferState | None, bits, demo_bits,
                appended: rb.Transition | None = None):
-        """:meth:`sample`'s minibatches from bits drawn beforehand (:meth:`minibatch_bits`): uniform over the rows."""
+        """:meth:`sample`'s minibatches from bits drawn beforehand (:meth:`minibatch_bits`): uniform over the rows.
+
+        ``appended``: transitions to sample as if already added to ``source`` (:func:`buffer.gather_appended`).
+        """
         if appended is None:
             rows = rb.gather(source, rb.indices(bits, source.size))
         else:
@@ -436,7 +433,7 @@ class Learner:
             tr = rb.Transition(obs, action, out.reward, out.info["final_obs"], out.terminated, out.truncated)
             done = out.terminated | out.truncated
             # The iteration's minibatches: drawn from the buffer with ``tr`` in it, gathered from the buffer
-            # as it was (buffer.sample_appended), and ``tr`` written after the gather (buffer.written_after),
+            # as it was (buffer.gather_appended), and ``tr`` written after the gather (buffer.written_after),
             # so that XLA writes it in place. Gathered from the written buffer, the write was fused into the
             # gather and the whole buffer copied every iteration (8.8 ms instead of 1.1 ms per CPU
             # iteration at 300,000 rows); without the order, XLA copies it to be safe.
