@@ -11,7 +11,7 @@ from pathlib import Path
 
 import jax
 
-from training.core.hlo import computations, main_loop_body
+from training.core.hlo import NOT_KERNELS, computations, instruction, main_loop_body
 
 
 def timed(fn, reps: int) -> tuple[float, float]:
@@ -33,9 +33,6 @@ def write(text: str, header: str, rows: list[dict], out: str | None, quiet: bool
         Path(out).with_suffix(".md").write_text(text + "\n")
 
 
-_SKIP = {"parameter", "get-tuple-element", "tuple", "constant", "bitcast"}
-
-
 def loop_body_chain(hlo: str, carry_dim: int) -> int:
     """The longest chain of dependent instructions in the main loop body (see :func:`loop_body_ops`).
 
@@ -46,13 +43,12 @@ def loop_body_chain(hlo: str, carry_dim: int) -> int:
     comps = computations(hlo)
     body = main_loop_body(comps, carry_dim)
     depth: dict[str, int] = {}
-    for line in comps.get(body, []):
-        m = re.match(r"\s*(?:ROOT )?%([\w.\-]+) = .*? ([a-z][\w\-]*)\((.*)", line)
-        if not m:
+    for parsed in map(instruction, comps.get(body, [])):
+        if parsed is None:
             continue
-        name, op, rest = m.groups()
+        name, _, op, rest = parsed
         operands = re.findall(r"%([\w.\-]+)", rest.split("), ")[0])
-        depth[name] = max((depth.get(o, 0) for o in operands), default=0) + (op not in _SKIP)
+        depth[name] = max((depth.get(o, 0) for o in operands), default=0) + (op not in NOT_KERNELS)
     return max(depth.values(), default=0)
 
 
@@ -69,10 +65,10 @@ def loop_body_ops(hlo: str, carry_dim: int) -> collections.Counter:
 
     def visit(name, prefix):
         for line in comps.get(name, []):
-            m = re.match(r"\s*(?:ROOT )?%[\w.\-]+ = .*? ([a-z][\w\-]*)\(", line)
-            if not m or m.group(1) in _SKIP:
+            parsed = instruction(line)
+            if parsed is None or parsed[2] in NOT_KERNELS:
                 continue
-            op = m.group(1)
+            op = parsed[2]
             if op == "custom-call":
                 target = re.search(r'custom_call_target="([^"]+)"', line)
                 op = f"custom-call {target.group(1) if target else '?'}"

@@ -2,14 +2,12 @@
 minibatches come from."""
 
 
-import re
-
 import jax
 import jax.numpy as jnp
 import pytest
 
 from training.core import buffer as rb
-from training.core.hlo import computations, copies_with_dim, has_dim, main_loop_body
+from training.core.hlo import NOT_KERNELS, computations, copies_with_dim, has_dim, instruction, main_loop_body
 from training.core.learner import Learner, LearnerConfig
 from training.variants import VARIANTS, stacked
 
@@ -33,10 +31,10 @@ def test_online_chunk_writes_the_buffer_in_place(env, num_envs, updates, sample_
     assert not copies, copies[:3]
     # Nothing in the loop body is shaped by the chunk's length: no statistic is stacked per iteration (at
     # 771687c, 11 such writes per iteration; learner.online_chunk carries sums instead).
-    body = computations(hlo)[main_loop_body(computations(hlo), CAPACITY)]
+    comps = computations(hlo)
     sized = has_dim(ITERATIONS)
-    stacked_out = [line for line in body if "=" in line and sized.search(line.split("=", 1)[1].split("(")[0])
-                   and not re.search(r"= .*? (parameter|get-tuple-element|tuple|bitcast|constant)\(", line)]
+    stacked_out = [line for line in comps[main_loop_body(comps, CAPACITY)]
+                   if (i := instruction(line)) and i[2] not in NOT_KERNELS and sized.search(i[1])]
     assert not stacked_out, stacked_out[:3]
 
 

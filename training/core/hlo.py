@@ -39,3 +39,17 @@ def main_loop_body(comps: dict[str, list[str]], carry_dim: int) -> str | None:
     bodies = [re.search(r"body=%?([\w.\-]+)", line).group(1) for lines in comps.values() for line in lines
               if " while(" in line and dim.search(line.split(" while(")[0])]
     return bodies[-1] if bodies else None  # the outermost such loop is printed last
+
+
+NOT_KERNELS = frozenset({"parameter", "get-tuple-element", "tuple", "constant", "bitcast"})
+"""Opcodes that launch nothing on a device: they name, bundle or reinterpret buffers."""
+
+_INSTRUCTION = re.compile(r"\s*(?:ROOT )?%([\w.\-]+) = (.*?) ([a-z][\w\-]*)\((.*)")
+
+
+def instruction(line: str) -> tuple[str, str, str, str] | None:
+    """An instruction line's name, result shape, opcode and the text after its opening parenthesis (None if
+    the line is not an instruction)."""
+    m = _INSTRUCTION.match(line)
+    return m.groups() if m else None
+
