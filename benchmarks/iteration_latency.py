@@ -49,6 +49,7 @@ import numpy as np
 import mjflock
 from training.core import buffer as rb
 from training.core.learner import Learner, LearnerConfig
+from training.core.runner import chunk_programs
 from training.core.runner import compiler_options as scheduling
 from training.variants import VARIANTS, stacked
 
@@ -76,9 +77,9 @@ def iteration_timer(env, cfg: LearnerConfig, runs: int, iterations: int, hlo_out
     ``mode``: XLA's command-buffer scheduling mode (``RunConfig.gpu_scheduling``).
     """
     learner = Learner(env, cfg)
-    ts = jax.jit(jax.vmap(learner.init))(jax.vmap(jax.random.PRNGKey)(jnp.arange(runs)), stacked(["pwd"] * runs))
-    onl = jax.jit(jax.vmap(learner.online_chunk, in_axes=(0, None, None, None)), static_argnums=2, donate_argnums=0,
-                  compiler_options=scheduling(mode))
+    programs = chunk_programs(learner, mode)
+    ts = programs.init(jax.vmap(jax.random.PRNGKey)(jnp.arange(runs)), stacked(["pwd"] * runs))
+    onl = programs.online
     if hlo_out:
         hlo = onl.lower(ts, None, iterations, 10**9).compile().as_text()
         Path(hlo_out).parent.mkdir(parents=True, exist_ok=True)

@@ -25,7 +25,7 @@ import mjflock
 from training.core import buffer as rb
 from training.core.hlo import copies_with_dim
 from training.core.learner import Learner, LearnerConfig
-from training.core.runner import compiler_options, estimate_buffer_bytes
+from training.core.runner import chunk_programs, estimate_buffer_bytes
 from training.variants import VARIANTS, stacked
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # run as a script or with -m
@@ -39,15 +39,13 @@ def measure(env, runs: int, variants: list[str], pretrain_steps: int, iterations
     switches = stacked(names)
     any_demo = any(VARIANTS[v].online_demo > 0 for v in names)
     keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(runs))
-    ts = jax.jit(jax.vmap(learner.init))(keys, switches)
+    programs = chunk_programs(learner, scheduling)
+    ts = programs.init(keys, switches)
     # Random "demonstrations" of the right shape: throughput does not depend on their values.
     k = jax.random.PRNGKey(1)
     demos = rb.from_arrays(jax.tree.map(
         lambda x: jax.random.uniform(k, (20_000,) + x.shape).astype(x.dtype), learner.example))
-    pre = jax.jit(jax.vmap(learner.pretrain_chunk, in_axes=(0, None, None)), static_argnums=2, donate_argnums=0,
-                  compiler_options=compiler_options(scheduling))
-    onl = jax.jit(jax.vmap(learner.online_chunk, in_axes=(0, None, None, None)), static_argnums=2, donate_argnums=0,
-                  compiler_options=compiler_options(scheduling))
+    pre, onl = programs.pretrain, programs.online
     online_demos = demos if any_demo else None
     # Compiled once, ahead of time: the timed calls run these executables ("compile s" is this step).
     t0 = time.perf_counter()

@@ -18,7 +18,7 @@ SCRIPT = textwrap.dedent("""
                     run_dir=sys.argv[1] + "/single")
     single = Program(cfg).run()
     sharded_program = Program(dataclasses.replace(cfg, shard=True, run_dir=sys.argv[1] + "/sharded"))
-    leaf = jax.tree.leaves(sharded_program._init(jax.numpy.zeros((4, 2), jax.numpy.uint32),
+    leaf = jax.tree.leaves(sharded_program.programs.init(jax.numpy.zeros((4, 2), jax.numpy.uint32),
                                                   sharded_program.switches))[0]
     sharded = sharded_program.run()
     print("RESULT" + json.dumps({"devices": len(jax.devices()), "spread": len(leaf.sharding.device_set),

@@ -120,9 +120,9 @@ def test_corrupt_checkpoint_is_refused(tmp_path, monkeypatch):
 def test_truncated_episodes_bootstrap_from_their_last_observation(program):
     # Start every env at step 99 so that the first online iteration truncates all that do not terminate.
     keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(len(program.runs)))
-    ts = program._init(keys, program.switches)
+    ts = program.programs.init(keys, program.switches)
     ts = ts.replace(env_state=ts.env_state.replace(t=jnp.full_like(ts.env_state.t, 99)))
-    ts, _ = program._online(ts, program._demos(), program.cfg.protocol.chunk_online, program.cfg.protocol.episodes)
+    ts, _ = program.programs.online(ts, program._demos(), program.cfg.protocol.chunk_online, program.cfg.protocol.episodes)
     data = jax.device_get(ts.buffer.data)
     first = slice(0, program.cfg.learner.num_envs)  # the rows of the first iteration
     trunc, term = data.truncated[:, first], data.terminated[:, first]

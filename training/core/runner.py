@@ -21,8 +21,9 @@ import dataclasses
 import json
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -183,15 +184,8 @@ class Program:
         self.any_pretrain = any(s.pretrain > 0 for s in sw) and config.protocol.pretrain_steps > 0
         self.any_online_demo = any(s.online_demo > 0 for s in sw)
         self.needs_demos = self.any_pretrain or self.any_online_demo
-        L = self.learner
         self.sharding = self._run_sharding() if config.shard else None
-        opts = compiler_options(config.gpu_scheduling)
-        self._init = jax.jit(jax.vmap(L.init), out_shardings=self.sharding)
-        self._pretrain = jax.jit(jax.vmap(L.pretrain_chunk, in_axes=(0, None, None)), static_argnums=2, donate_argnums=0,
-                                 compiler_options=opts)
-        self._online = jax.jit(jax.vmap(L.online_chunk, in_axes=(0, None, None, None)), static_argnums=2, donate_argnums=0,
-                               compiler_options=opts)
-        self._evaluate = jax.jit(jax.vmap(L.evaluate, in_axes=(0, None, None)), static_argnums=2, compiler_options=opts)
+        self.programs = chunk_programs(self.learner, config.gpu_scheduling, self.sharding)
 
     def _run_sharding(self):
         """Shard every TrainState leaf along its leading (run) axis over all devices."""
@@ -279,7 +273,7 @@ class Program:
         demos = self._demos()
         ckpt_path = self.run_dir / "checkpoints" / "state.npz"
         keys = jax.vmap(jax.random.PRNGKey)(jnp.array([s for _, s in self.runs]))
-        ts = self._init(keys, self.switches)
+        ts = self.programs.init(keys, self.switches)
         host = {"phase": "pretrain", "done_points": [], "metrics_lines": 0, "evals": []}
         if cfg.resume:
             ts, host = checkpoint.load(ckpt_path, ts)
@@ -306,7 +300,7 @@ class Program:
 
         def evaluate(point_name, mask=None):
             k = jax.random.fold_in(jax.random.PRNGKey(p.eval_seed), len(host["evals"]))
-            res = self._evaluate(ts, k, p.eval_episodes)
+            res = self.programs.evaluate(ts, k, p.eval_episodes)
             rows = self._rows("eval", ts, {f"eval/{m}": res[m] for m in METRICS}, {"point": point_name}, mask)
             self._write_rows(rows)
             host["evals"].extend(rows)
@@ -318,7 +312,7 @@ class Program:
                 bar.update(done)
                 while done < p.pretrain_steps:
                     n = min(p.chunk_pretrain, p.pretrain_steps - done)
-                    ts, met = self._pretrain(ts, demos, n)
+                    ts, met = self.programs.pretrain(ts, demos, n)
                     done += n
                     bar.update(n)
                     self._write_rows(self._rows("train", ts, met, {"phase": "pretrain", "wall_s": wall()}))
@@ -339,7 +333,7 @@ class Program:
             episodes = np.asarray(jax.device_get(ts.episodes))
             bar.update(int(np.minimum(episodes, p.episodes).sum()))
             while episodes.min() < p.episodes:
-                ts, met = self._online(ts, online_demos, p.chunk_online, p.episodes)
+                ts, met = self.programs.online(ts, online_demos, p.chunk_online, p.episodes)
                 new = np.asarray(jax.device_get(ts.episodes))
                 bar.update(int(np.minimum(new, p.episodes).sum() - np.minimum(episodes, p.episodes).sum()))
                 # Runs that had already finished idle through the others' last chunks: they get no row.
@@ -418,6 +412,35 @@ class Program:
         (self.run_dir / "eval.json").write_text(json.dumps({"evaluations": evals, "table": out}, indent=2))
         (self.run_dir / "results.md").write_text(text + "\n")
         return {"table": text, "entries": out, "run_dir": str(self.run_dir)}
+
+
+class ChunkPrograms(NamedTuple):
+    """A program's jitted functions, each vmapped over the runs (the leading axis of every TrainState leaf).
+
+    The chunks donate their TrainState (the replay buffers are updated in place); ``steps``,
+    ``iterations`` and ``num_episodes`` are static (one compile per value).
+    """
+
+    init: Callable  # (keys, switches) -> TrainState
+    pretrain: Callable  # (ts, demos, steps) -> (ts, metrics)
+    online: Callable  # (ts, demos or None, iterations, total_episodes) -> (ts, metrics)
+    evaluate: Callable  # (ts, key, num_episodes) -> results
+
+
+def chunk_programs(learner: Learner, gpu_scheduling: str | None = None, sharding=None) -> ChunkPrograms:
+    """What training runs, jitted once for the runner and the benchmarks alike.
+
+    ``gpu_scheduling``: :attr:`RunConfig.gpu_scheduling`; ``sharding``: where ``init`` puts the runs.
+    """
+    opts = compiler_options(gpu_scheduling)
+    return ChunkPrograms(
+        init=jax.jit(jax.vmap(learner.init), out_shardings=sharding),
+        pretrain=jax.jit(jax.vmap(learner.pretrain_chunk, in_axes=(0, None, None)), static_argnums=2,
+                         donate_argnums=0, compiler_options=opts),
+        online=jax.jit(jax.vmap(learner.online_chunk, in_axes=(0, None, None, None)), static_argnums=2,
+                       donate_argnums=0, compiler_options=opts),
+        evaluate=jax.jit(jax.vmap(learner.evaluate, in_axes=(0, None, None)), static_argnums=2, compiler_options=opts),
+    )
 
 
 def compiler_options(gpu_scheduling: str | None) -> dict | None:
