@@ -68,10 +68,11 @@ def test_pretraining_changes_only_the_networks_it_should(program, uninterrupted)
         assert pre[v] == (40 if s.pretrain > 0 else 0)
 
 
-def test_resume_at_every_chunk_equals_uninterrupted_run(program, uninterrupted, tmp_path):
+def test_resume_at_every_chunk_equals_uninterrupted_run(program, uninterrupted, tmp_path, capsys):
     full, _ = uninterrupted
     run_dir = tmp_path / "resumed"
     out = program.with_changes(run_dir=str(run_dir), stop_after_seconds=1e-9).run()
+    assert f"continue with: python -m training.compare --run-dir {run_dir} --resume" in capsys.readouterr().err
     calls = 1
     while out.get("stopped"):
         out = program.with_changes(run_dir=str(run_dir), resume=True, stop_after_seconds=1e-9).run()

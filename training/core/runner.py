@@ -187,6 +187,14 @@ class Program:
         self.sharding = self._run_sharding() if config.shard else None
         self.programs = chunk_programs(self.learner, config.gpu_scheduling, self.sharding)
 
+    def _stopped(self) -> dict:
+        """What a run that reached ``stop_after_seconds`` returns, after saying how to continue it."""
+        spec = getattr(sys.modules.get("__main__"), "__spec__", None)
+        module = spec.name if spec is not None and spec.name.startswith("training.") else "training.compare"
+        print(f"stopped after --stop-after-seconds {self.cfg.stop_after_seconds:g}, checkpoint saved; continue with: "
+              f"python -m {module} --run-dir {self.run_dir} --resume", file=sys.stderr, flush=True)
+        return {"stopped": True, "run_dir": str(self.run_dir)}
+
     def _run_sharding(self):
         """Shard every TrainState leaf along its leading (run) axis over all devices."""
         from jax.sharding import AxisType, Mesh, NamedSharding, PartitionSpec
@@ -307,9 +315,9 @@ class Program:
 
         if host["phase"] == "pretrain":
             if self.any_pretrain:
-                bar = tqdm.tqdm(total=p.pretrain_steps, desc="pretrain", unit="upd", file=sys.stderr)
                 done = int(jax.device_get(ts.pretrain_steps).max())
-                bar.update(done)
+                # ``initial``: a resumed run's bar starts where it stopped, and its rate counts this command only.
+                bar = tqdm.tqdm(total=p.pretrain_steps, initial=done, desc="pretrain", unit="upd", file=sys.stderr)
                 while done < p.pretrain_steps:
                     n = min(p.chunk_pretrain, p.pretrain_steps - done)
                     ts, met = self.programs.pretrain(ts, demos, n)
@@ -321,7 +329,7 @@ class Program:
                     if out_of_time():
                         save()
                         bar.close()
-                        return {"stopped": True, "run_dir": str(self.run_dir)}
+                        return self._stopped()
                 bar.close()
                 evaluate("pretrain", [VARIANTS[v].pretrain > 0 for v, _ in self.runs])
             host["phase"] = "online"
@@ -329,9 +337,9 @@ class Program:
 
         if host["phase"] == "online":
             online_demos = demos if self.any_online_demo else None
-            bar = tqdm.tqdm(total=p.episodes * len(self.runs), desc="online", unit="ep", file=sys.stderr)
             episodes = np.asarray(jax.device_get(ts.episodes))
-            bar.update(int(np.minimum(episodes, p.episodes).sum()))
+            bar = tqdm.tqdm(total=p.episodes * len(self.runs), initial=int(np.minimum(episodes, p.episodes).sum()),
+                            desc="online", unit="ep", file=sys.stderr)
             while episodes.min() < p.episodes:
                 ts, met = self.programs.online(ts, online_demos, p.chunk_online, p.episodes)
                 new = np.asarray(jax.device_get(ts.episodes))
@@ -360,7 +368,7 @@ class Program:
                 if out_of_time() and episodes.min() < p.episodes:
                     save()
                     bar.close()
-                    return {"stopped": True, "run_dir": str(self.run_dir)}
+                    return self._stopped()
             bar.close()
             evaluate("final")
             host["phase"] = "done"
