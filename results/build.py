@@ -1,6 +1,7 @@
 """Rebuild every table and figure of ``results/`` from the raw numbers in ``results/raw/``.
 
-    python results/build.py
+    python results/build.py                                  # results/raw/ -> results/
+    python results/build.py --raw /tmp/raw --out /tmp/tables  # another study's raw numbers, elsewhere
 
 Reads ``results/raw/<program>/metrics.jsonl`` (the evaluation rows every run writes, so a program
 stopped part-way still shows what it reached) and ``results/raw/apf.json``; writes
@@ -15,6 +16,7 @@ Means with 95% bootstrap intervals over seeds (``training.core.runner.bootstrap_
 
 from __future__ import annotations
 
+import argparse
 import csv
 import json
 import sys
@@ -103,11 +105,16 @@ def table(rows: list[dict], points: list[str], paper: bool) -> list[str]:
     return lines
 
 
-def main() -> int:
-    raw = HERE / "raw"
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--raw", type=Path, default=HERE / "raw", help="the raw numbers (what results/study.py copies)")
+    ap.add_argument("--out", type=Path, default=HERE, help="where tables.md, per_seed.csv and the figures go")
+    args = ap.parse_args(argv)
+    raw, out = args.raw, args.out
     programs = sorted(p for p in raw.iterdir() if p.is_dir()) if raw.exists() else []
     if not programs:
         raise SystemExit(f"no raw numbers under {raw}: run results/study.py first.")
+    out.mkdir(parents=True, exist_ok=True)
     by_program = {p.name: eval_rows(p) for p in programs}
     lines = ["# Tables (rebuilt by `python results/build.py` from results/raw/)", ""]
     apf = raw / "apf.json"
@@ -123,8 +130,8 @@ def main() -> int:
             continue
         points = list(dict.fromkeys(r["point"] for r in rows))
         lines += [f"## Program `{name}`", "", *table(rows, points, paper=(name == "main")), ""]
-    (HERE / "tables.md").write_text("\n".join(lines) + "\n")
-    with open(HERE / "per_seed.csv", "w", newline="") as f:
+    (out / "tables.md").write_text("\n".join(lines) + "\n")
+    with open(out / "per_seed.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["program", "algo", "seed", "point", "episodes", *METRICS])
         for name, rows in by_program.items():
@@ -142,9 +149,9 @@ def main() -> int:
                 (f"eval_{name}.png", rows, dict(title=f"program {name}: noise-free evaluations"))):
             if fig_rows:
                 fig = plot(fig_rows, **kw)
-                fig.savefig(HERE / fig_name, dpi=120)
+                fig.savefig(out / fig_name, dpi=120)
                 figures += 1
-    print(f"wrote {HERE / 'tables.md'}, {HERE / 'per_seed.csv'} and {figures} figure(s)")
+    print(f"wrote {out / 'tables.md'}, {out / 'per_seed.csv'} and {figures} figure(s)")
     return 0
 
 

@@ -45,7 +45,7 @@ def _eval_row(algo, seed, point, episodes, success):
             "eval/force": 18.0}
 
 
-def test_build_makes_tables_csv_and_figures_from_raw_rows(tmp_path, monkeypatch):
+def test_build_makes_tables_csv_and_figures_from_raw_rows(tmp_path):
     raw = tmp_path / "raw" / "main"
     raw.mkdir(parents=True)
     points = lambda base, s: (("pretrain", 0, base - 0.4), ("episodes_6000", 6000, base - 0.1),  # noqa: E731
@@ -58,8 +58,7 @@ def test_build_makes_tables_csv_and_figures_from_raw_rows(tmp_path, monkeypatch)
     (raw / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows + train) + "\n")
     (tmp_path / "raw" / "apf.json").write_text(json.dumps({"episodes": 10, "settings": {"standard": {
         "success_rate": 0.8, "return": -2.0, "flock_distance": 1.1, "length": 38.0, "force": 13.0}}}))
-    monkeypatch.setattr(build, "HERE", tmp_path)
-    assert build.main() == 0
+    assert build.main(["--raw", str(tmp_path / "raw"), "--out", str(tmp_path)]) == 0
     tables = (tmp_path / "tables.md").read_text()
     assert "| PwD-MARL | final | 3 | 0.810 [" in tables and "0.890 / 0.912" in tables
     assert "| APF standard | 10 | 0.800 |" in tables
@@ -68,17 +67,15 @@ def test_build_makes_tables_csv_and_figures_from_raw_rows(tmp_path, monkeypatch)
     assert (tmp_path / "curves_main.png").stat().st_size > 1000 and (tmp_path / "eval_main.png").stat().st_size > 1000
 
 
-def test_build_refuses_an_empty_raw_folder(tmp_path, monkeypatch):
-    monkeypatch.setattr(build, "HERE", tmp_path)
+def test_build_refuses_an_empty_raw_folder(tmp_path):
     with pytest.raises(SystemExit, match="run results/study.py first"):
-        build.main()
+        build.main(["--raw", str(tmp_path / "raw"), "--out", str(tmp_path)])
 
 
-def test_build_names_a_corrupt_metrics_line(tmp_path, monkeypatch):
+def test_build_names_a_corrupt_metrics_line(tmp_path):
     raw = tmp_path / "raw" / "main"
     raw.mkdir(parents=True)
     (raw / "metrics.jsonl").write_text('{"kind": "eval"\n')
-    monkeypatch.setattr(build, "HERE", tmp_path)
     with pytest.raises(SystemExit, match="line 1"):
-        build.main()
+        build.main(["--raw", str(tmp_path / "raw"), "--out", str(tmp_path)])
 
