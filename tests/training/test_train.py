@@ -80,6 +80,13 @@ def test_resume_at_every_chunk_equals_uninterrupted_run(program, uninterrupted, 
     assert calls >= 4  # stopped inside pretraining and inside the online phase
     strip = lambda es: [{k: v for k, v in e.items()} for e in es]  # noqa: E731
     assert strip(out["entries"]) == strip(full["entries"])
+    # Train rows time the command (wall_s, from 0 in each) and the run over its commands (run_s, growing).
+    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    train = [r for r in rows if r["kind"] == "train"]
+    times = [(r["wall_s"], r["run_s"]) for r in train if (r["algo"], r["seed"]) == (train[0]["algo"], train[0]["seed"])]
+    assert [t[1] for t in times] == sorted(t[1] for t in times)
+    assert any(w1 < w0 for (w0, _), (w1, _) in zip(times, times[1:], strict=False))  # a resumed command began
+    assert times[-1][1] > times[-1][0]
 
 
 def test_tensorboard_option_writes_event_files(program, uninterrupted, tmp_path):

@@ -8,7 +8,9 @@ Run folder (never overwritten; ``--resume`` continues it)::
 
     config.json      the resolved configuration
     metrics.jsonl    one JSON object per line: "kind" train|eval, "algo", "seed", "episodes", ...; train rows
-                     also "wall_s", the seconds since the command started
+                     also "wall_s", the seconds since the command started, and "run_s", the
+                     seconds of every command of the run so far (each resumed one counted from its
+                     checkpoint: time a killed command spent after its last checkpoint is not in it)
     eval.json        every evaluation, per run, and the table's numbers (mean, 95% bootstrap CI)
     results.md       the results table that is printed at the end
     checkpoints/     state.npz, the latest checkpoint (replaced atomically)
@@ -293,15 +295,18 @@ class Program:
         else:
             (self.run_dir / "metrics.jsonl").write_text("")
         last_ckpt = time.time()
+        run_s_before = float(host.get("run_s", 0.0))  # the earlier commands' seconds, up to their last checkpoint
 
         def save():
             nonlocal last_ckpt
             host["metrics_lines"] = len((self.run_dir / "metrics.jsonl").read_text().splitlines())
+            host["run_s"] = run_s_before + time.time() - t_start
             checkpoint.save(ckpt_path, ts, host)
             last_ckpt = time.time()
 
-        def wall():  # seconds since this call started, in the train rows (a resumed run counts again from 0)
-            return round(time.time() - t_start, 2)
+        def wall():  # the train rows' times: this command's seconds, and the run's over all its commands
+            now = time.time() - t_start
+            return {"wall_s": round(now, 2), "run_s": round(run_s_before + now, 2)}
 
         def out_of_time():
             return cfg.stop_after_seconds is not None and time.time() - t_start > cfg.stop_after_seconds
@@ -323,7 +328,7 @@ class Program:
                     ts, met = self.programs.pretrain(ts, demos, n)
                     done += n
                     bar.update(n)
-                    self._write_rows(self._rows("train", ts, met, {"phase": "pretrain", "wall_s": wall()}))
+                    self._write_rows(self._rows("train", ts, met, {"phase": "pretrain"} | wall()))
                     if time.time() - last_ckpt > p.checkpoint_seconds:
                         save()
                     if out_of_time():
@@ -352,7 +357,7 @@ class Program:
                           "charts/episode_return": np.asarray(met["return"]) / done,
                           "charts/episode_length": np.asarray(met["length"]) / done}
                 losses = {k: v for k, v in met.items() if k.startswith("loss/")}
-                self._write_rows(self._rows("train", ts, charts | losses, {"phase": "online", "wall_s": wall()},
+                self._write_rows(self._rows("train", ts, charts | losses, {"phase": "online"} | wall(),
                                             episodes < p.episodes))
                 episodes = new
                 for point in p.eval_points:
