@@ -116,7 +116,11 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"no raw numbers under {raw}: run results/study.py first.")
     out.mkdir(parents=True, exist_ok=True)
     by_program = {p.name: eval_rows(p) for p in programs}
-    lines = ["# Tables (rebuilt by `python results/build.py` from results/raw/)", ""]
+    try:  # the header names the raw folder as the repository does, or as given
+        shown = raw.resolve().relative_to(HERE.parent)
+    except ValueError:
+        shown = raw
+    lines = [f"# Tables (rebuilt by `python results/build.py` from {shown}/)", ""]
     apf = raw / "apf.json"
     if apf.exists():
         a = json.loads(apf.read_text())
