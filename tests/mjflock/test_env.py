@@ -126,7 +126,7 @@ def test_success_terminates(env, jit_reset, jit_step):
     assert bool(o.info["success"]) and bool(o.terminated) and not bool(o.truncated)
 
 
-def test_autoreset_starts_new_episode_and_keeps_final_obs(env, jit_reset):
+def test_autoreset_starts_new_episode_and_keeps_final_obs(env, jit_reset, jit_step):
     s = jit_reset(jax.random.PRNGKey(0))
     s = s.replace(layout=s.layout.replace(target=env.positions(s).mean(axis=0)))
     still = jnp.stack([-jnp.ones(3), jnp.zeros(3)], axis=-1)
@@ -135,19 +135,21 @@ def test_autoreset_starts_new_episode_and_keeps_final_obs(env, jit_reset):
     np.testing.assert_array_equal(o.obs, s2.obs)
     assert not np.allclose(o.info["final_obs"], o.obs)
     # A layout drawn beforehand gives the same step: what training does to keep draws out of its loop.
-    s3, o3 = jax.jit(env.step_autoreset_from)(env.draw(jax.random.PRNGKey(5)), s, still)
+    # (Compiled, not eager: op by op, the draws and resets below took 30 s of this test on the CPU.)
+    draw, reset_from = jax.jit(env.draw), jax.jit(env.reset_from)
+    s3, o3 = jax.jit(env.step_autoreset_from)(draw(jax.random.PRNGKey(5)), s, still)
     jax.tree.map(np.testing.assert_array_equal, (s3, o3), (s2, o))
-    jax.tree.map(np.testing.assert_array_equal, env.reset_from(env.draw(jax.random.PRNGKey(7))),
-                 env.reset(jax.random.PRNGKey(7)))
+    jax.tree.map(np.testing.assert_array_equal, reset_from(draw(jax.random.PRNGKey(7))), jit_reset(jax.random.PRNGKey(7)))
     # So does a first state made beforehand, in a batch of them as training makes them (vmapped
     # reset_from), and one step later a step that does not end its episode keeps its own state.
-    fresh = jax.vmap(env.reset_from)(jax.vmap(env.draw)(jnp.stack([jax.random.PRNGKey(5), jax.random.PRNGKey(6)])))
+    keys = jnp.stack([jax.random.PRNGKey(5), jax.random.PRNGKey(6)])
+    fresh = jax.jit(lambda k: jax.vmap(env.reset_from)(jax.vmap(env.draw)(k)))(keys)
     s4, o4 = jax.jit(env.step_autoreset_to)(jax.tree.map(lambda x: x[0], fresh), s, still)
     jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-6), (s4, o4), (s2, o))
     go = jnp.stack([jnp.ones(3), jnp.zeros(3)], axis=-1)
     s5, o5 = jax.jit(env.step_autoreset_to)(jax.tree.map(lambda x: x[1], fresh), s2, go)
     assert not bool(o5.terminated | o5.truncated) and int(s5.t) == 1
-    stepped, out = jax.jit(env.step)(s2, go)
+    stepped, out = jit_step(s2, go)
     jax.tree.map(np.testing.assert_array_equal, s5, stepped)
     np.testing.assert_array_equal(o5.obs, out.obs)
 
