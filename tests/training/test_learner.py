@@ -48,11 +48,11 @@ def test_sample_first_leaves_the_new_transition_out_of_its_own_update(env, sampl
     """
     cfg = LearnerConfig(hidden=(8,), buffer_size=64, batch_size=16, learning_starts=16, sample_first=sample_first)
     learner = Learner(env, cfg)
-    ts = learner.init(jax.random.PRNGKey(0), VARIANTS["maddpg"])
+    ts = jax.jit(learner.init)(jax.random.PRNGKey(0), VARIANTS["maddpg"])  # compiled: eager, it takes seconds
     k = jax.random.PRNGKey(1)
     rows = jax.tree.map(lambda x: jax.random.uniform(k, (16,) + x.shape).astype(x.dtype), learner.example)
     ts = ts.replace(buffer=rb.add(ts.buffer, rows))
-    other = ts.replace(env_state=env.reset_batch(jax.random.PRNGKey(7), cfg.num_envs))
+    other = ts.replace(env_state=jax.jit(env.reset_batch, static_argnums=1)(jax.random.PRNGKey(7), cfg.num_envs))
     chunk = jax.jit(learner.online_chunk, static_argnums=2)
     a, _ = chunk(ts, None, 1, 10**9)
     b, _ = chunk(other, None, 1, 10**9)
@@ -66,7 +66,7 @@ def test_online_chunk_statistics_add_up(env):
     """The chunk's carried sums agree with the state: episodes ended, successes among them, losses where it learned."""
     cfg = LearnerConfig(hidden=(8,), buffer_size=500, num_envs=8, learning_starts=100)
     learner = Learner(env, cfg)
-    ts = learner.init(jax.random.PRNGKey(3), VARIANTS["maddpg"])
+    ts = jax.jit(learner.init)(jax.random.PRNGKey(3), VARIANTS["maddpg"])
     chunk = jax.jit(learner.online_chunk, static_argnums=2)
     after, met = chunk(ts, None, 40, 10**9)
     ended = int(after.episodes - ts.episodes)
