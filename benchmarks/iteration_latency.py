@@ -48,6 +48,7 @@ import numpy as np
 
 import mjflock
 from training.core import buffer as rb
+from training.core.hlo import computations
 from training.core.learner import Learner, LearnerConfig
 from training.core.runner import chunk_programs
 from training.core.runner import compiler_options as scheduling
@@ -84,8 +85,9 @@ def iteration_timer(env, cfg: LearnerConfig, runs: int, iterations: int, hlo_out
         hlo = onl.lower(ts, None, iterations, 10**9).compile().as_text()
         Path(hlo_out).parent.mkdir(parents=True, exist_ok=True)
         Path(hlo_out).write_text(hlo)
-        ops = report.loop_body_ops(hlo, cfg.buffer_size)
-        chain = report.loop_body_chain(hlo, cfg.buffer_size)
+        comps = computations(hlo)
+        ops = report.loop_body_ops(comps, cfg.buffer_size)
+        chain = report.loop_body_chain(comps, cfg.buffer_size)
         Path(hlo_out).with_suffix(".ops.json").write_text(json.dumps(dict(ops.most_common()) | {"longest chain": chain},
                                                                       indent=1))
         print(f"loop body: {sum(ops.values())} instructions, the longest chain of dependent ones {chain}: "

@@ -33,14 +33,14 @@ def write(text: str, header: str, rows: list[dict], out: str | None, quiet: bool
         Path(out).with_suffix(".md").write_text(text + "\n")
 
 
-def loop_body_chain(hlo: str, carry_dim: int) -> int:
+def loop_body_chain(hlo: str | dict[str, list[str]], carry_dim: int) -> int:
     """The longest chain of dependent instructions in the main loop body (see :func:`loop_body_ops`).
 
     What a GPU that runs independent kernels side by side (``--gpu-scheduling CONCURRENT``) must still
     run one after another: a lower bound on the kernels' count per iteration, from data dependencies
     only (an in-place write that must wait for the old value's readers can lengthen it).
     """
-    comps = computations(hlo)
+    comps = computations(hlo) if isinstance(hlo, str) else hlo
     body = main_loop_body(comps, carry_dim)
     depth: dict[str, int] = {}
     for parsed in map(instruction, comps.get(body, [])):
@@ -52,14 +52,15 @@ def loop_body_chain(hlo: str, carry_dim: int) -> int:
     return max(depth.values(), default=0)
 
 
-def loop_body_ops(hlo: str, carry_dim: int) -> collections.Counter:
+def loop_body_ops(hlo: str | dict[str, list[str]], carry_dim: int) -> collections.Counter:
     """The instructions of a compiled program's main loop body by kind: what an iteration launches.
 
     The main loop is the ``while`` whose carry has an array with a dimension of ``carry_dim`` (the replay
     buffer's capacity, say). Custom calls count by target (``__cublas$gemm`` on a GPU), loops and
     conditionals nested in the body count with their own bodies' instructions under ``nested ...``.
+    ``hlo`` is the program's text, or its :func:`training.core.hlo.computations` (parsed once for both).
     """
-    comps = computations(hlo)
+    comps = computations(hlo) if isinstance(hlo, str) else hlo
     body = main_loop_body(comps, carry_dim)
     counts: collections.Counter = collections.Counter()
 

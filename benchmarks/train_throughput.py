@@ -98,8 +98,12 @@ def main():
     env = mjflock.make("flocking")
     # The paper preset's sizes: 1 env, 1 update per transition.
     cfg = LearnerConfig(learning_starts=32, buffer_size=args.buffer_size, sample_first=args.sample_first)
-    rows = [measure(env, r, args.variants, args.pretrain_steps, args.iterations, args.reps, cfg, args.gpu_scheduling)
-            for r in args.runs]
+    rows = []
+    for r in args.runs:  # each row printed as it is measured, so that a command cut off keeps the ones done
+        rows.append(measure(env, r, args.variants, args.pretrain_steps, args.iterations, args.reps, cfg,
+                            args.gpu_scheduling))
+        print(f"{r} runs: pretrain update {rows[-1]['pretrain_update_us']:.0f} µs, online iteration "
+              f"{rows[-1]['iteration_us']:.0f} µs, compile {rows[-1]['compile_s']:.0f} s", flush=True)
     dev = jax.devices()[0]
     header = (f"device: {dev.platform} {dev.device_kind}; jax {jax.__version__}, mujoco {mujoco.__version__}; "
               f"{time.strftime('%Y-%m-%d')}; replay buffer {estimate_buffer_bytes(Learner(env, cfg)) / 2**20:.1f} MiB "
