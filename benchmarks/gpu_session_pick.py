@@ -52,8 +52,11 @@ def pick(rows: list[dict]) -> str:
 def main(argv: list[str]) -> None:
     if len(argv) != 1:
         raise SystemExit(__doc__)
-    with open(argv[0]) as f:
-        rows = json.load(f)["rows"]
+    try:
+        with open(argv[0]) as f:
+            rows = json.load(f)["rows"]
+    except (OSError, ValueError, KeyError) as e:
+        raise SystemExit(f"cannot read the latency rows in {argv[0]} ({e}): the defaults stand") from None
     pwd, tput = options(pick(rows))
     print(",".join(pwd) or "-", ",".join(tput) or "-")
 

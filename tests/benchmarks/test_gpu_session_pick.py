@@ -48,6 +48,8 @@ def test_the_command_prints_dashes_for_the_defaults_and_refuses_a_file_without_i
     assert subprocess.run([*run, str(good)], capture_output=True, text=True, check=True).stdout.split() == ["-", "-"]
     failed = subprocess.run([*run, str(bad)], capture_output=True, text=True)
     assert failed.returncode != 0 and "no iteration rows" in failed.stderr
+    missing = subprocess.run([*run, str(tmp_path / "none.json")], capture_output=True, text=True)
+    assert missing.returncode != 0 and "cannot read the latency rows" in missing.stderr and not missing.stdout
 
 
 @pytest.mark.parametrize("what", [FIRST, CONC])
