@@ -46,6 +46,7 @@ case "$mode" in
     echo "paper run exited with $?"
     quiet "$OUT/paper.log" 6
     cp /tmp/paper/metrics.jsonl /tmp/paper/config.json "$OUT/"
+    python3 benchmarks/paper_projection.py "$OUT/metrics.jsonl"
     # shellcheck disable=SC2086
     timeout 130 python3 benchmarks/train_throughput.py --runs 1 10 60 \
       --variants pwd pwd_no_bc pwd_no_rl pwd_no_overfitting svl maddpg --pretrain-steps 1000 --iterations 1000 \
@@ -74,6 +75,7 @@ case "$mode" in
       --protocol.record-episodes 0 > "$OUT/paper.log" 2>&1
     echo "paper run exited with $?"
     quiet "$OUT/paper.log" 8
-    cp /tmp/paper/metrics.jsonl /tmp/paper/config.json "$OUT/" ;;
+    cp /tmp/paper/metrics.jsonl /tmp/paper/config.json "$OUT/"
+    python3 benchmarks/paper_projection.py "$OUT/metrics.jsonl" ;;
 esac
 ls -la "$OUT"
