@@ -42,6 +42,7 @@ def test_every_method_runs_and_evaluates(program, uninterrupted):
     cfg = json.loads((run_dir / "config.json").read_text())
     assert cfg["variants"] == list(VARIANTS) and cfg["preset"] == "smoke"
     assert (run_dir / "results.md").read_text().count("| final |") == len(VARIANTS)
+    assert (run_dir / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_online_rows_stop_when_a_run_is_done_and_never_report_zero_for_no_episodes(program, uninterrupted):

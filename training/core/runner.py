@@ -13,6 +13,7 @@ Run folder (never overwritten; ``--resume`` continues it)::
                      checkpoint: time a killed command spent after its last checkpoint is not in it)
     eval.json        every evaluation, per run, and the table's numbers (mean, 95% bootstrap CI)
     results.md       the results table that is printed at the end
+    curves.png       success rate and return of the exploring training episodes against episodes, per method
     checkpoints/     state.npz, the latest checkpoint (replaced atomically)
     episodes.rrd     a few noise-free final episodes for the rerun viewer (CPU runs)
 """
@@ -381,6 +382,7 @@ class Program:
 
         results = self.summarize(host["evals"])
         self._record(ts)
+        self._plot()
         if cfg.tensorboard:
             from training.export import write_tensorboard
 
@@ -402,6 +404,25 @@ class Program:
         actor0 = jax.tree.map(lambda x: x[0], ts.nets.actor)
         record_policy(self.env, self.learner.policy_fn(actor0), jax.random.PRNGKey(self.cfg.protocol.eval_seed), n,
                       self.run_dir / "episodes.rrd", self.learner.params)
+
+    def _plot(self):
+        """curves.png: success rate and return of the exploring training episodes, per method (viz.plots)."""
+        try:
+            import matplotlib.pyplot as plt
+
+            from viz.plots import RunError, load_runs, plot
+        except ImportError as e:
+            print(f"curves.png not written ({e}); make it later with python -m viz.plots {self.run_dir} --kind train "
+                  "--metrics charts/success_rate charts/episode_return", file=sys.stderr)
+            return
+        try:
+            fig = plot(load_runs([self.run_dir], "train"), ("charts/success_rate", "charts/episode_return"),
+                       f"{self.run_dir.name}: exploring training episodes", bins=40)
+        except RunError as e:  # e.g. no online episode ended: nothing to draw
+            print(f"curves.png not written: {e}", file=sys.stderr)
+            return
+        fig.savefig(self.run_dir / "curves.png", dpi=100)
+        plt.close(fig)
 
     def summarize(self, evals: list[dict]) -> dict:
         """Mean and 95% bootstrap CI over seeds per (variant, evaluation point); writes eval.json, results.md."""
