@@ -35,7 +35,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import tyro  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.ticker import FuncFormatter  # noqa: E402
+from matplotlib.ticker import FuncFormatter, SymmetricalLogLocator  # noqa: E402
 from scipy import stats  # noqa: E402
 
 SCALES = {"eval/success_rate": "fifth-root", "eval/return": "symlog", "charts/success_rate": "fifth-root",
@@ -188,6 +188,9 @@ def plot(rows: list[dict], metrics=("eval/success_rate", "eval/return"), title: 
             _fifth_root(ax)
         elif scale == "symlog":
             ax.set_yscale("symlog", linthresh=1.0)
+            # Decades alone leave a return between -3 and 0 with one labelled tick: 1, 2 and 5 of each.
+            ax.yaxis.set_major_locator(SymmetricalLogLocator(linthresh=1.0, base=10, subs=(1.0, 2.0, 5.0)))
+            ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
         ax.set_xlabel("training episodes")
         ax.set_ylabel(metric + ("" if scale == "linear" else f" ({scale} axis)"))
         ax.grid(True, alpha=0.3)

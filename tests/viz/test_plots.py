@@ -76,6 +76,15 @@ def test_figure_has_one_curve_per_algorithm_and_the_papers_axes(runs):
     assert success.yaxis.get_transform().transform([0.5 ** 5])[0] == pytest.approx(0.5)
 
 
+def test_a_return_axis_between_minus_3_and_0_has_ticks_between_the_decades():
+    rows = [{"algo": "pwd", "seed": 0, "episodes": e, "eval/success_rate": 0.5, "eval/return": r}
+            for e, r in [(0, -3.0), (50, -1.5), (100, -0.2)]]
+    reward = plots.plot(rows).axes[1]
+    lo, hi = reward.get_ylim()
+    ticks = [t for t in reward.get_yticks() if lo <= t <= hi]
+    assert {-2.0, -1.0} <= set(ticks)  # decades alone would label only -1 here
+
+
 def test_bad_folders_are_refused(tmp_path, runs):
     (tmp_path / "empty").mkdir()
     with pytest.raises(plots.NoRowsYet, match="has no metrics.jsonl"):
