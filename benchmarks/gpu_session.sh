@@ -3,7 +3,7 @@
 # call each, written out so that a session that gets a machine can fire them back to back (a machine
 # idle for 30 s is given back, and everything on it with it).
 #
-#   bash benchmarks/gpu_session.sh first     # ~8 min: what #4 needs most, in one call: the iteration under
+#   bash benchmarks/gpu_session.sh first     # ~9 min: what #4 needs most, in one call: the iteration under
 #                                            #   each option (--only-flags), then 140 s of a paper-preset run
 #                                            #   and throughput at 1, 10 and 60 runs, both with the fastest of them
 #   bash benchmarks/gpu_session.sh measure   # ~8 min: iteration latency (CONCURRENT, sample_first, the
