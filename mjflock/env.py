@@ -167,7 +167,8 @@ class FlockEnv:
     """A flocking environment over one arena. Build it with :func:`mjflock.make`.
 
     ``reset`` and ``step`` are pure functions of their arguments (keys explicit); ``jax.jit`` and
-    ``jax.vmap`` apply. The ``*_batch`` helpers vmap over a leading env axis.
+    ``jax.vmap`` apply. The ``*_batch`` helpers vmap over a leading env axis. Every entry point comes
+    jitted, so that calls outside any jit compile once instead of running MJX op by op.
     """
 
     def __init__(self, arena: Arena, params: Params | None = None):
@@ -211,6 +212,13 @@ class FlockEnv:
                           np.int32).reshape(a.num_agents, a.num_agents - 1)
         self._others = jnp.asarray(others)
         self._check_layouts()
+        # The entry points, compiled. Called outside any jit (a user's first steps, a notebook), MJX's step
+        # would run op by op: 38 s for the first step and 13 s for the first reset on the 2-core CPU, against
+        # 2.6 and 2.9 s compiled. Under an outer jit or vmap they are inlined: the same program as before.
+        for name in ("draw", "reset", "reset_from", "step", "step_autoreset", "step_autoreset_from",
+                     "step_autoreset_to", "step_batch", "step_autoreset_batch"):
+            setattr(self, name, jax.jit(getattr(self, name)))
+        self.reset_batch = jax.jit(self.reset_batch, static_argnums=1)  # num_envs sets the shapes
 
     # ------------------------------------------------------------------ construction checks
     def _check_motors(self, params: Params):

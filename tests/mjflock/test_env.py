@@ -18,6 +18,19 @@ def batch(env):
     return reset(jax.random.PRNGKey(7))
 
 
+def test_entry_points_are_compiled_and_equal_the_plain_functions(env, jit_reset):
+    # Called outside any jit, MJX's step would otherwise run op by op (tens of seconds for a first step).
+    for name in ("draw", "reset", "reset_from", "step", "step_autoreset", "step_autoreset_from",
+                 "step_autoreset_to", "reset_batch", "step_batch", "step_autoreset_batch"):
+        assert hasattr(getattr(env, name), "lower"), f"env.{name} is not jitted"
+    s = env.reset(jax.random.PRNGKey(2))
+    jax.tree.map(np.testing.assert_array_equal, s, jit_reset(jax.random.PRNGKey(2)))
+    a = jnp.full((env.num_agents, 2), 0.3)
+    plain = jax.jit(lambda s, a: mjflock.FlockEnv.step(env, s, a))  # the class's function, not the attribute
+    jax.tree.map(np.testing.assert_array_equal, env.step(s, a), plain(s, a))
+    assert env.reset_batch(jax.random.PRNGKey(2), num_envs=3).obs.shape == (3, env.num_agents, env.obs_size)
+
+
 def test_observation_shape_and_layout(env, jit_reset):
     s = jit_reset(jax.random.PRNGKey(0))
     n, k = env.num_agents, env.num_rays
