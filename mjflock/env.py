@@ -163,6 +163,9 @@ class EnvConsts:
     obstacle_size_range: tuple[float, float] | None
 
 
+_LAYOUT_RATES: dict[tuple, float] = {}  # FlockEnv._check_layouts: (MJCF sha256, params, samples) -> valid rate
+
+
 class FlockEnv:
     """A flocking environment over one arena. Build it with :func:`mjflock.make`.
 
@@ -232,12 +235,18 @@ class FlockEnv:
 
     def _check_layouts(self, samples: int = 256):
         params = self.default_params
-        keys = jax.random.split(jax.random.PRNGKey(0), samples)
+        # The rate is a function of the MJCF's text and the params alone (fixed key): computed once per
+        # process, so that making the same env again does not compile the draw again (3 s on a 2-core CPU).
+        memo = (self.arena.sha256, tuple(np.asarray(x).tolist() for x in jax.tree.leaves(params)), samples)
+        if memo not in _LAYOUT_RATES:
+            keys = jax.random.split(jax.random.PRNGKey(0), samples)
 
-        def one(k):
-            return is_valid(draw_once(k, self._arena_scene, self._consts, params), self._static, self._consts, params)
+            def one(k):
+                return is_valid(draw_once(k, self._arena_scene, self._consts, params), self._static, self._consts,
+                                params)
 
-        rate = float(jnp.mean(jax.jit(jax.vmap(one))(keys)))
+            _LAYOUT_RATES[memo] = float(jnp.mean(jax.jit(jax.vmap(one))(keys)))
+        rate = _LAYOUT_RATES[memo]
         if rate < 0.02:
             raise ArenaError(
                 f"arena {self.arena.path}: only {rate:.1%} of drawn layouts start without a collision; give the "
