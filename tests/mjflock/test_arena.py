@@ -111,8 +111,9 @@ def test_infeasible_layout_is_refused_before_training():
     xml = replace(FLOCKING, '<numeric name="obstacle_size_range" data="3 5"/>',
                   '<numeric name="obstacle_size_range" data="20 22"/>')
     mjflock.load_arena(xml)  # the arena itself is well-formed
-    with pytest.raises(mjflock.ArenaError, match=r"only \d+\.\d% of drawn layouts start without a collision; give"):
-        mjflock.make(xml)
+    for _ in range(2):  # the second make reads the rate computed by the first, and refuses alike
+        with pytest.raises(mjflock.ArenaError, match=r"only \d+\.\d% of drawn layouts start without a collision; give"):
+            mjflock.make(xml)
 
 
 @pytest.fixture
