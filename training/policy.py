@@ -18,7 +18,8 @@ def load_policy(run_dir, seed: int = 0, variant: str | None = None):
     """``(env, policy_fn)`` for the run of ``seed`` (and ``variant``, default the folder's first) in a run folder.
 
     ``policy_fn(obs (..., n, obs_size)) -> action (..., n, 2)`` is the noise-free actor of the latest
-    checkpoint. Refuses a folder without config.json or checkpoint, or a seed it does not hold.
+    checkpoint, jitted (one compile per observation shape). Refuses a folder without config.json or
+    checkpoint, or a seed it does not hold.
     """
     run_dir = Path(run_dir)
     path = run_dir / "config.json"
@@ -39,4 +40,4 @@ def load_policy(run_dir, seed: int = 0, variant: str | None = None):
     template = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), template)
     ts, _ = checkpoint.load(run_dir / "checkpoints" / "state.npz", template)
     actor = jax.tree.map(lambda x: x[runs.index((variant, seed))], ts.nets.actor)
-    return env, learner.policy_fn(actor)
+    return env, jax.jit(learner.policy_fn(actor))
