@@ -28,6 +28,23 @@ quiet() {  # a log's last lines without progress-bar frames, then the last frame
   tr '\r' '\n' < "$1" | grep -v warp | grep . > "$1.lines"
   grep -v "it/s\|upd/s\|ep/s" "$1.lines" | tail -"$2"; grep "it/s\|upd/s\|ep/s" "$1.lines" | tail -1; rm -f "$1.lines"
 }
+paper_run() {  # TIMEOUT STOP_SECONDS LINES [OPTIONS...]: part of a paper-preset run, projected to the whole
+  local limit=$1 stop=$2 lines=$3; shift 3
+  timeout "$limit" python3 -m training.pwd --preset paper --run-dir /tmp/paper --stop-after-seconds "$stop" \
+    --protocol.record-episodes 0 "$@" > "$OUT/paper.log" 2>&1
+  echo "paper run exited with $?"
+  quiet "$OUT/paper.log" "$lines"
+  cp /tmp/paper/metrics.jsonl /tmp/paper/config.json "$OUT/"
+  python3 benchmarks/paper_projection.py "$OUT/metrics.jsonl"
+}
+throughput() {  # TIMEOUT LINES [OPTIONS...]: train_throughput.py at 1, 10 and 60 runs of the six variants
+  local limit=$1 lines=$2; shift 2
+  timeout "$limit" python3 benchmarks/train_throughput.py --runs 1 10 60 \
+    --variants pwd pwd_no_bc pwd_no_rl pwd_no_overfitting svl maddpg --pretrain-steps 1000 --iterations 1000 \
+    --reps 2 "$@" --out "$OUT/train.json" > "$OUT/train.log" 2>&1
+  echo "throughput exited with $?"
+  quiet "$OUT/train.log" "$lines"
+}
 
 case "$mode" in
   first)
@@ -41,28 +58,16 @@ case "$mode" in
     [ "${pwd_opts:--}" = - ] && pwd_opts=""; [ "${tput_opts:--}" = - ] && tput_opts=""
     echo "fastest: ${pwd_opts:-the defaults}" | tr ',' ' '
     # shellcheck disable=SC2086
-    timeout 190 python3 -m training.pwd --preset paper --run-dir /tmp/paper --stop-after-seconds 140 \
-      --protocol.record-episodes 0 --protocol.checkpoint-seconds 600 ${pwd_opts//,/ } > "$OUT/paper.log" 2>&1
-    echo "paper run exited with $?"
-    quiet "$OUT/paper.log" 6
-    cp /tmp/paper/metrics.jsonl /tmp/paper/config.json "$OUT/"
-    python3 benchmarks/paper_projection.py "$OUT/metrics.jsonl"
+    paper_run 190 140 6 --protocol.checkpoint-seconds 600 ${pwd_opts//,/ }
     # shellcheck disable=SC2086
-    timeout 130 python3 benchmarks/train_throughput.py --runs 1 10 60 \
-      --variants pwd pwd_no_bc pwd_no_rl pwd_no_overfitting svl maddpg --pretrain-steps 1000 --iterations 1000 \
-      --reps 2 ${tput_opts//,/ } --out "$OUT/train.json" > "$OUT/train.log" 2>&1
-    echo "throughput exited with $?"
-    quiet "$OUT/train.log" 12
+    throughput 130 12 ${tput_opts//,/ }
     gzip -f "$OUT"/iter_hlo*.txt ;;
   measure)
     [ -d "$BASELINE" ] || { echo "the baseline archive $BASELINE is missing: carry it" >&2; exit 1; }
     timeout 280 python3 benchmarks/iteration_latency.py --iterations 1000 --reps 3 --k-envs --scheduling CONCURRENT \
       --baseline "$BASELINE" --hlo-out "$OUT/iter_hlo.txt" --out "$OUT/latency.json" > "$OUT/latency.log" 2>&1
     quiet "$OUT/latency.log" 32
-    timeout 230 python3 benchmarks/train_throughput.py --runs 1 10 60 \
-      --variants pwd pwd_no_bc pwd_no_rl pwd_no_overfitting svl maddpg --pretrain-steps 1000 --iterations 1000 \
-      --reps 2 --out "$OUT/train.json" > "$OUT/train.log" 2>&1
-    quiet "$OUT/train.log" 22
+    throughput 230 22
     gzip -f "$OUT"/iter_hlo*.txt ;;
   study)
     timeout 575 python3 results/study.py --seeds 10 --preset cpu --budget-seconds 530 --runs-dir /tmp/runs \
@@ -71,11 +76,6 @@ case "$mode" in
     quiet "$OUT/study.log" 40
     tar czf "$OUT/raw.tgz" -C /tmp raw ;;  # then here: tar xzf raw.tgz -C results && python results/build.py
   paper)
-    timeout 290 python3 -m training.pwd --preset paper --run-dir /tmp/paper --stop-after-seconds 230 \
-      --protocol.record-episodes 0 > "$OUT/paper.log" 2>&1
-    echo "paper run exited with $?"
-    quiet "$OUT/paper.log" 8
-    cp /tmp/paper/metrics.jsonl /tmp/paper/config.json "$OUT/"
-    python3 benchmarks/paper_projection.py "$OUT/metrics.jsonl" ;;
+    paper_run 290 230 8 ;;
 esac
 ls -la "$OUT"
