@@ -56,7 +56,7 @@ def compiled(arena: Arena, params: Params | None = None) -> tuple[FlockEnv, Call
     env = _ENVS[env_key]
     if arena_key not in _JITTED:
         # Any env of this arena will do: with params passed explicitly they differ in nothing else.
-        _JITTED[arena_key] = (jax.jit(env.reset), jax.jit(env.step))
+        _JITTED[arena_key] = (env.reset, env.step)  # FlockEnv's entry points come jitted
     return env, *_JITTED[arena_key]
 
 

@@ -1,6 +1,5 @@
 """Session-wide fixtures: JAX compiles slowly on the CI's CPU, so compiled functions are shared."""
 
-import jax
 import pytest
 
 import mjflock
@@ -13,9 +12,9 @@ def env():
 
 @pytest.fixture(scope="session")
 def jit_reset(env):
-    return jax.jit(env.reset)
+    return env.reset  # FlockEnv's entry points come jitted
 
 
 @pytest.fixture(scope="session")
 def jit_step(env):
-    return jax.jit(env.step)
+    return env.step

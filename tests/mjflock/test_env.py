@@ -18,13 +18,14 @@ def batch(env):
     return reset(jax.random.PRNGKey(7))
 
 
-def test_entry_points_are_compiled_and_equal_the_plain_functions(env, jit_reset):
+def test_entry_points_are_compiled_and_equal_the_plain_functions(env):
     # Called outside any jit, MJX's step would otherwise run op by op (tens of seconds for a first step).
     for name in ("draw", "reset", "reset_from", "step", "step_autoreset", "step_autoreset_from",
                  "step_autoreset_to", "reset_batch", "step_batch", "step_autoreset_batch"):
         assert hasattr(getattr(env, name), "lower"), f"env.{name} is not jitted"
     s = env.reset(jax.random.PRNGKey(2))
-    jax.tree.map(np.testing.assert_array_equal, s, jit_reset(jax.random.PRNGKey(2)))
+    plain_reset = jax.jit(lambda k: mjflock.FlockEnv.reset(env, k))  # the class's function, not the attribute
+    jax.tree.map(np.testing.assert_array_equal, s, plain_reset(jax.random.PRNGKey(2)))
     a = jnp.full((env.num_agents, 2), 0.3)
     plain = jax.jit(lambda s, a: mjflock.FlockEnv.step(env, s, a))  # the class's function, not the attribute
     jax.tree.map(np.testing.assert_array_equal, env.step(s, a), plain(s, a))
@@ -143,24 +144,23 @@ def test_autoreset_starts_new_episode_and_keeps_final_obs(env, jit_reset, jit_st
     s = jit_reset(jax.random.PRNGKey(0))
     s = s.replace(layout=s.layout.replace(target=env.positions(s).mean(axis=0)))
     still = jnp.stack([-jnp.ones(3), jnp.zeros(3)], axis=-1)
-    s2, o = jax.jit(env.step_autoreset)(jax.random.PRNGKey(5), s, still)
+    s2, o = env.step_autoreset(jax.random.PRNGKey(5), s, still)
     assert bool(o.terminated) and int(s2.t) == 0
     np.testing.assert_array_equal(o.obs, s2.obs)
     assert not np.allclose(o.info["final_obs"], o.obs)
     # A layout drawn beforehand gives the same step: what training does to keep draws out of its loop.
-    # (Compiled, not eager: op by op, the draws and resets below took 30 s of this test on the CPU.)
-    draw, reset_from = jax.jit(env.draw), jax.jit(env.reset_from)
-    s3, o3 = jax.jit(env.step_autoreset_from)(draw(jax.random.PRNGKey(5)), s, still)
+    draw, reset_from = env.draw, env.reset_from
+    s3, o3 = env.step_autoreset_from(draw(jax.random.PRNGKey(5)), s, still)
     jax.tree.map(np.testing.assert_array_equal, (s3, o3), (s2, o))
     jax.tree.map(np.testing.assert_array_equal, reset_from(draw(jax.random.PRNGKey(7))), jit_reset(jax.random.PRNGKey(7)))
     # So does a first state made beforehand, in a batch of them as training makes them (vmapped
     # reset_from), and one step later a step that does not end its episode keeps its own state.
     keys = jnp.stack([jax.random.PRNGKey(5), jax.random.PRNGKey(6)])
     fresh = jax.jit(lambda k: jax.vmap(env.reset_from)(jax.vmap(env.draw)(k)))(keys)
-    s4, o4 = jax.jit(env.step_autoreset_to)(jax.tree.map(lambda x: x[0], fresh), s, still)
+    s4, o4 = env.step_autoreset_to(jax.tree.map(lambda x: x[0], fresh), s, still)
     jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-6), (s4, o4), (s2, o))
     go = jnp.stack([jnp.ones(3), jnp.zeros(3)], axis=-1)
-    s5, o5 = jax.jit(env.step_autoreset_to)(jax.tree.map(lambda x: x[1], fresh), s2, go)
+    s5, o5 = env.step_autoreset_to(jax.tree.map(lambda x: x[1], fresh), s2, go)
     assert not bool(o5.terminated | o5.truncated) and int(s5.t) == 1
     stepped, out = jit_step(s2, go)
     jax.tree.map(np.testing.assert_array_equal, s5, stepped)

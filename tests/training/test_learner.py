@@ -52,7 +52,7 @@ def test_sample_first_leaves_the_new_transition_out_of_its_own_update(env, sampl
     k = jax.random.PRNGKey(1)
     rows = jax.tree.map(lambda x: jax.random.uniform(k, (16,) + x.shape).astype(x.dtype), learner.example)
     ts = ts.replace(buffer=rb.add(ts.buffer, rows))
-    other = ts.replace(env_state=jax.jit(env.reset_batch, static_argnums=1)(jax.random.PRNGKey(7), cfg.num_envs))
+    other = ts.replace(env_state=env.reset_batch(jax.random.PRNGKey(7), cfg.num_envs))
     chunk = jax.jit(learner.online_chunk, static_argnums=2)
     a, _ = chunk(ts, None, 1, 10**9)
     b, _ = chunk(other, None, 1, 10**9)

@@ -179,7 +179,7 @@ def test_load_policy_and_replay_a_trained_run(uninterrupted, tmp_path):
     _, run_dir = uninterrupted
     env, pwd = load_policy(run_dir, seed=0, variant="pwd")
     _, maddpg = load_policy(run_dir, seed=0, variant="maddpg")
-    obs = jax.jit(env.reset)(jax.random.PRNGKey(0)).obs  # compiled: eager, the reset takes seconds
+    obs = env.reset(jax.random.PRNGKey(0)).obs
     a = np.asarray(pwd(obs))
     assert a.shape == (env.num_agents, 2) and np.all(np.abs(a) <= 1) and hasattr(pwd, "lower")  # jitted
     np.testing.assert_array_equal(a, np.asarray(pwd(obs)))
