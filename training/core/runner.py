@@ -407,14 +407,10 @@ class Program:
 
     def _plot(self):
         """curves.png: success rate and return of the exploring training episodes, per method (viz.plots)."""
-        try:
-            import matplotlib.pyplot as plt
+        import matplotlib.pyplot as plt  # here, not at start-up: only a finished run draws
 
-            from viz.plots import RunError, load_runs, plot
-        except ImportError as e:
-            print(f"curves.png not written ({e}); make it later with python -m viz.plots {self.run_dir} --kind train "
-                  "--metrics charts/success_rate charts/episode_return", file=sys.stderr)
-            return
+        from viz.plots import RunError, load_runs, plot
+
         try:
             fig = plot(load_runs([self.run_dir], "train"), ("charts/success_rate", "charts/episode_return"),
                        f"{self.run_dir.name}: exploring training episodes", bins=40)
