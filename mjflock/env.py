@@ -103,6 +103,10 @@ class Params:
         """Reward weights in :data:`mjflock.rewards.TERMS` order (before dividing by map_size)."""
         return jnp.array([self.w_nav, self.w_flock, self.w_col, self.w_cross, self.w_time, self.w_stab])
 
+    def key(self) -> tuple:
+        """Every field's concrete value, hashable: a key for caches of what depends on the parameters."""
+        return tuple((f.name, np.asarray(getattr(self, f.name)).tolist()) for f in dataclasses.fields(self))
+
     def validate(self) -> Params:
         """Refuse nonsense values with one sentence each; returns self."""
         checks = [
@@ -237,7 +241,7 @@ class FlockEnv:
         params = self.default_params
         # The rate is a function of the MJCF's text and the params alone (fixed key): computed once per
         # process, so that making the same env again does not compile the draw again (3 s on a 2-core CPU).
-        memo = (self.arena.sha256, tuple(np.asarray(x).tolist() for x in jax.tree.leaves(params)), samples)
+        memo = (self.arena.sha256, params.key(), samples)
         if memo not in _LAYOUT_RATES:
             keys = jax.random.split(jax.random.PRNGKey(0), samples)
 

@@ -15,7 +15,6 @@ truncated at the same step and ``agents`` then becomes empty; call ``reset`` to 
 
 from __future__ import annotations
 
-import dataclasses
 import os
 from collections.abc import Callable
 from typing import Any
@@ -37,10 +36,6 @@ _ENVS: dict[tuple, FlockEnv] = {}
 _JITTED: dict[tuple, tuple[Callable, Callable]] = {}
 
 
-def _params_key(params: Params) -> tuple:
-    return tuple((f.name, np.asarray(getattr(params, f.name)).tolist()) for f in dataclasses.fields(params))
-
-
 def compiled(arena: Arena, params: Params | None = None) -> tuple[FlockEnv, Callable, Callable]:
     """``(env, reset, step)`` for an arena and parameters, shared by every wrapper in the process.
 
@@ -50,7 +45,7 @@ def compiled(arena: Arena, params: Params | None = None) -> tuple[FlockEnv, Call
     """
     params = (params or Params()).validate()
     arena_key = (arena.sha256, arena.path)
-    env_key = (*arena_key, _params_key(params))
+    env_key = (*arena_key, params.key())
     if env_key not in _ENVS:
         _ENVS[env_key] = FlockEnv(arena, params)
     env = _ENVS[env_key]
