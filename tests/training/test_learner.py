@@ -4,9 +4,11 @@ minibatches come from."""
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import pytest
 
 from training.core import buffer as rb
+from training.core import losses
 from training.core.hlo import NOT_KERNELS, computations, copies_with_dim, has_dim, instruction, main_loop_body
 from training.core.learner import Learner, LearnerConfig
 from training.variants import VARIANTS, stacked
@@ -78,3 +80,32 @@ def test_online_chunk_statistics_add_up(env):
     assert int(after.nets.updates) == 28
     assert all(bool(jnp.isfinite(met[k])) and float(met[k]) != 0.0 for k in ("loss/critic", "loss/td", "loss/actor"))
     assert float(met["loss/qfilter_kept"]) == 1.0  # no demonstrations: the filter keeps everything
+
+
+def test_the_l2_term_only_where_the_phase_has_one(env):
+    """With pretraining's weights the critic's loss and gradient are the TD ones plus alpha_critic * ||theta||_2
+    and its gradient alpha_critic * theta / ||theta||; the online weights (``l2`` None) add nothing."""
+    cfg = LearnerConfig(hidden=(8,), buffer_size=64, batch_size=16, alpha_critic=0.3)
+    learner = Learner(env, cfg)
+    ts = jax.jit(learner.init)(jax.random.PRNGKey(0), VARIANTS["pwd"])
+    k = jax.random.PRNGKey(1)
+    rows = jax.tree.map(lambda x: jax.random.uniform(k, (16,) + x.shape).astype(x.dtype), learner.example)
+    batch, _ = learner.sample(rb.add(ts.buffer, rows), None, jax.random.PRNGKey(2))
+    first = lambda tree: jax.tree.map(lambda x: x[0], tree)  # noqa: E731  (agent 0)
+    nets = ts.nets
+
+    @jax.jit
+    def agent0(w):
+        return learner._agent_losses(0, first(nets.actor), first(nets.critic), first(batch), None,
+                                     nets.target_actor, first(nets.target_critic), w)
+
+    pre = Learner.weights(VARIANTS["pwd"], "pretrain")
+    assert float(pre.l2) == 1.0 and Learner.weights(VARIANTS["pwd"], "online").l2 is None
+    _, g_l2, m_l2 = agent0(pre)
+    _, g, m = agent0(pre.replace(l2=None))
+    theta = first(nets.critic)
+    norm = float(losses.l2_norm(theta))
+    assert float(m_l2[0] - m[0]) == pytest.approx(0.3 * norm, rel=1e-4)  # loss/critic
+    assert float(m_l2[1]) == float(m[1])  # loss/td
+    for a, b, p in zip(jax.tree.leaves(g_l2), jax.tree.leaves(g), jax.tree.leaves(theta), strict=True):
+        np.testing.assert_allclose(a - b, 0.3 * p / norm, rtol=1e-4, atol=1e-6)

@@ -62,7 +62,7 @@ def test_l2_and_plain_bc_only_in_pretraining():
     s = Switches(pretrain=1.0, pretrain_l2=1.0, pretrain_bc=1.0, online_demo=0.0)
     pre, online = Learner.weights(s, "pretrain"), Learner.weights(s, "online")
     assert float(pre.l2) == 1.0 and float(pre.bc) == 1.0 and float(pre.qfilter) == 0.0
-    assert float(online.l2) == 0.0 and float(online.bc) == 0.0
+    assert online.l2 is None and float(online.bc) == 0.0  # None: the online loss has no L2 term to compute
     marlwd = Learner.weights(Switches(online_demo=1.0), "online")
     assert float(marlwd.bc) == 1.0 and float(marlwd.qfilter) == 1.0 and float(marlwd.demo) == 1.0
     no_td = Learner.weights(Switches(online_demo=1.0), "online", demo_td=False)

@@ -126,8 +126,13 @@ class Switches:
 
 @struct.dataclass
 class Weights:
+    """A phase's loss weights (traced numbers; :meth:`Learner.weights` makes them)."""
+
     critic: Any
     l2: Any
+    """The L2 term's weight, or None where the phase has no L2 term (online): then it is not computed at
+    all. A zero weight would still cost its sum of squares per parameter array every update, a kernel each
+    on a GPU, since XLA keeps ``0 * x`` for floats."""
     rl: Any
     bc: Any
     qfilter: Any
@@ -263,6 +268,8 @@ class Learner:
                 td_loss = losses.pooled_td_loss(q, y, self._q(p, bc_batch.obs, bc_batch.action), bc_y, w.demo)
             else:
                 td_loss = td
+            if w.l2 is None:
+                return w.critic * td_loss, td
             return w.critic * td_loss + w.l2 * c.alpha_critic * losses.l2_norm(p), td
 
         def actor_loss(p):
@@ -347,7 +354,7 @@ class Learner:
         if phase == "pretrain":
             return Weights(critic=s.pretrain_critic, l2=s.pretrain_l2, rl=s.pretrain_rl, bc=s.pretrain_bc,
                            qfilter=0.0, demo=0.0)
-        return Weights(critic=1.0, l2=0.0, rl=1.0, bc=s.online_demo, qfilter=1.0,
+        return Weights(critic=1.0, l2=None, rl=1.0, bc=s.online_demo, qfilter=1.0,
                        demo=s.online_demo * (1.0 if demo_td else 0.0))
 
     def pretrain_chunk(self, ts: TrainState, demos: rb.BufferState, steps: int):
