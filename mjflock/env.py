@@ -54,7 +54,7 @@ def action_from_force(force: jax.Array) -> jax.Array:
 
     Forces longer than 1 are cut to length 1; a zero force gets the angle 0.
     """
-    magnitude = jnp.minimum(jnp.linalg.norm(force, axis=-1), 1.0)
+    magnitude = jnp.minimum(sensors.length(force), 1.0)
     angle = jnp.arctan2(force[..., 1], force[..., 0])
     return jnp.stack([2.0 * magnitude - 1.0, angle / jnp.pi], axis=-1)
 
@@ -282,9 +282,9 @@ class FlockEnv:
         """Per agent: touching a shape, another agent, or the map's edge. (n,) bool."""
         n = self.num_agents
         hit_shape = sensors.clearance(pos, scene) < self._radius
-        gap = jnp.linalg.norm(pos[:, None] - pos[None], axis=-1)
+        gap = sensors.length(pos[:, None] - pos[None])
         hit_agent = jnp.any((gap < self._radius[:, None] + self._radius[None]) & ~jnp.eye(n, dtype=bool), axis=1)
-        outside = jnp.any(jnp.abs(pos) + self._radius[:, None] > self.arena.map_size / 2, axis=-1)
+        outside = jnp.maximum(jnp.abs(pos[:, 0]), jnp.abs(pos[:, 1])) + self._radius > self.arena.map_size / 2
         return hit_shape | hit_agent | outside
 
     # ------------------------------------------------------------------ API
@@ -326,7 +326,7 @@ class FlockEnv:
         direction = jnp.stack([jnp.cos(angle), jnp.sin(angle)], axis=-1)
         vel = self.velocities(state)
         want = vel + (force * params.accel_max)[:, None] * direction
-        speed = jnp.linalg.norm(want, axis=-1, keepdims=True)
+        speed = sensors.length(want)[:, None]
         new_vel = want * jnp.minimum(1.0, params.speed_max / jnp.maximum(speed, 1e-12))
         # Motor force that gives exactly new_vel after one (semi-implicit Euler) MuJoCo step.
         f = self._mass[:, None] * (new_vel - vel) / self._dt**2
@@ -336,7 +336,7 @@ class FlockEnv:
         moved = state.replace(qpos=data.qpos, qvel=data.qvel)
         pos = self.positions(moved)
         vel = self.velocities(moved)
-        speed = jnp.linalg.norm(vel, axis=-1)
+        speed = sensors.length(vel)
         heading = jnp.where(speed > 1e-6, jnp.arctan2(vel[:, 1], vel[:, 0]),
                             jnp.where(force > 0, angle, state.heading))
         scene = self.scene(state.layout)

@@ -11,17 +11,19 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from mjflock.sensors import length
+
 TERMS = ("nav", "flock", "col", "cross", "time", "stab")
 
 
 def flock_distance(pos):
     """Distance of each agent to the flock centre (mean position): (n, 2) -> (n,)."""
-    return jnp.linalg.norm(pos - pos.mean(axis=0), axis=-1)
+    return length(pos - pos.mean(axis=0))
 
 
 def target_distance(pos, target):
     """Distance of each agent to the target: (n, 2), (2,) -> (n,)."""
-    return jnp.linalg.norm(pos - target, axis=-1)
+    return length(pos - target)
 
 
 def nav(d_target_prev, d_target):
@@ -49,7 +51,7 @@ def cross(pos, threshold):
     d_ij is the distance between agent centres. pos: (n, 2) -> (n,).
     """
     n = pos.shape[0]
-    d = jnp.linalg.norm(pos[:, None] - pos[None], axis=-1)
+    d = length(pos[:, None] - pos[None])
     close = (d < threshold) & ~jnp.eye(n, dtype=bool)
     return jnp.where(close, (d - threshold) ** 3, 0.0).sum(axis=-1)
 

@@ -14,6 +14,19 @@ import jax.numpy as jnp
 _BIG = 1e9
 
 
+# Sums, maxima and minima over an axis of two (x, y) are written out as elementwise ops: XLA makes
+# every reduction a kernel of its own on a GPU, where these geometric terms are otherwise one fused
+# loop; the training loop's iteration is a few hundred such small kernels back to back.
+def dot(a, b):
+    """Dot product of planar vectors over their last axis (of size 2): (..., 2), (..., 2) -> (...)."""
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]
+
+
+def length(v):
+    """Length of planar vectors (..., 2) -> (...)."""
+    return jnp.sqrt(dot(v, v))
+
+
 def ray_circles(origin, direction, centre, radius):
     """Distance along unit ``direction`` from ``origin`` to each circle; ``_BIG`` where it misses.
 
@@ -21,8 +34,8 @@ def ray_circles(origin, direction, centre, radius):
     An origin inside a circle reads 0.
     """
     rel = origin[..., None, :] - centre
-    b = jnp.sum(rel * direction[..., None, :], axis=-1)
-    c = jnp.sum(rel * rel, axis=-1) - radius**2
+    b = dot(rel, direction[..., None, :])
+    c = dot(rel, rel) - radius**2
     disc = b * b - c
     t = -b - jnp.sqrt(jnp.maximum(disc, 0.0))
     hit = (disc >= 0) & (t >= 0) & (radius > 0)
@@ -49,24 +62,24 @@ def ray_boxes(origin, direction, centre, half, yaw):
     inside_slab = jnp.abs(o) <= half
     lo = jnp.where(jnp.abs(d) < 1e-12, jnp.where(inside_slab, -_BIG, _BIG), jnp.minimum(t1, t2))
     hi = jnp.where(jnp.abs(d) < 1e-12, jnp.where(inside_slab, _BIG, -_BIG), jnp.maximum(t1, t2))
-    tmin = jnp.max(lo, axis=-1)
-    tmax = jnp.min(hi, axis=-1)
-    inside = jnp.all(inside_slab, axis=-1)
-    hit = (tmax >= jnp.maximum(tmin, 0.0)) & jnp.all(half > 0, axis=-1)
+    tmin = jnp.maximum(lo[..., 0], lo[..., 1])
+    tmax = jnp.minimum(hi[..., 0], hi[..., 1])
+    inside = inside_slab[..., 0] & inside_slab[..., 1]
+    hit = (tmax >= jnp.maximum(tmin, 0.0)) & (half[..., 0] > 0) & (half[..., 1] > 0)
     return jnp.where(inside, 0.0, jnp.where(hit, jnp.maximum(tmin, 0.0), _BIG))
 
 
 def circle_distance(point, centre, radius):
     """Signed distance from points (..., 2) to circles (G,): negative inside. -> (..., G)."""
-    return jnp.linalg.norm(point[..., None, :] - centre, axis=-1) - radius
+    return length(point[..., None, :] - centre) - radius
 
 
 def box_distance(point, centre, half, yaw):
     """Signed distance from points (..., 2) to boxes (G,): negative inside. -> (..., G)."""
     p = jnp.abs(_to_box_frame(point[..., None, :] - centre, yaw)) - half
-    outside = jnp.linalg.norm(jnp.maximum(p, 0.0), axis=-1)
-    inside = jnp.minimum(jnp.max(p, axis=-1), 0.0)
-    return jnp.where(jnp.all(half > 0, axis=-1), outside + inside, _BIG)
+    outside = length(jnp.maximum(p, 0.0))
+    inside = jnp.minimum(jnp.maximum(p[..., 0], p[..., 1]), 0.0)
+    return jnp.where((half[..., 0] > 0) & (half[..., 1] > 0), outside + inside, _BIG)
 
 
 def ray_directions(heading, ray_angle):
@@ -89,19 +102,19 @@ def rangefinders(pos, heading, scene, ray_angle, ray_offset, ray_range):
     """
     origin = ray_origins(pos, heading, ray_offset)
     direction = ray_directions(heading, ray_angle)
-    t = jnp.full(origin.shape[:-1], _BIG)
-    if scene.circle_pos.shape[0]:
-        t = jnp.minimum(t, ray_circles(origin, direction, scene.circle_pos, scene.circle_radius).min(-1))
-    if scene.box_pos.shape[0]:
-        t = jnp.minimum(t, ray_boxes(origin, direction, scene.box_pos, scene.box_half, scene.box_yaw).min(-1))
+    # Every shape's distance side by side, then one minimum (one reduction: a GPU kernel, not two).
+    t = jnp.concatenate([
+        jnp.full(origin.shape[:-1] + (1,), _BIG),
+        ray_circles(origin, direction, scene.circle_pos, scene.circle_radius),
+        ray_boxes(origin, direction, scene.box_pos, scene.box_half, scene.box_yaw),
+    ], axis=-1).min(-1)
     return jnp.minimum(t, ray_range)
 
 
 def clearance(points, scene):
     """Signed distance (...,) from each point to the nearest shape of the scene."""
-    d = jnp.full(points.shape[:-1], _BIG)
-    if scene.circle_pos.shape[0]:
-        d = jnp.minimum(d, circle_distance(points, scene.circle_pos, scene.circle_radius).min(-1))
-    if scene.box_pos.shape[0]:
-        d = jnp.minimum(d, box_distance(points, scene.box_pos, scene.box_half, scene.box_yaw).min(-1))
-    return d
+    return jnp.concatenate([
+        jnp.full(points.shape[:-1] + (1,), _BIG),
+        circle_distance(points, scene.circle_pos, scene.circle_radius),
+        box_distance(points, scene.box_pos, scene.box_half, scene.box_yaw),
+    ], axis=-1).min(-1)

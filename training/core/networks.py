@@ -88,7 +88,10 @@ class Actor(nn.Module):
     @nn.compact
     def __call__(self, obs):
         y = MLP(self.hidden, self.action_size)(obs)
-        return y / jnp.maximum(1.0, jnp.linalg.norm(y, axis=-1, keepdims=True))
+        # |y| summed by hand over its few components: as a reduction it is a GPU kernel of its own, here it
+        # joins its neighbours' fusion (mjflock.sensors.dot says more).
+        length = jnp.sqrt(sum(y[..., k] ** 2 for k in range(y.shape[-1])))
+        return y / jnp.maximum(1.0, length)[..., None]
 
 
 class Critic(nn.Module):
