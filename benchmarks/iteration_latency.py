@@ -88,10 +88,11 @@ def iteration_timer(env, cfg: LearnerConfig, runs: int, iterations: int, hlo_out
         comps = computations(hlo)
         ops = report.loop_body_ops(comps, cfg.buffer_size)
         chain = report.loop_body_chain(comps, cfg.buffer_size)
-        Path(hlo_out).with_suffix(".ops.json").write_text(json.dumps(dict(ops.most_common()) | {"longest chain": chain},
-                                                                      indent=1))
+        parts = report.loop_body_parts(hlo, cfg.buffer_size)
+        Path(hlo_out).with_suffix(".ops.json").write_text(json.dumps(
+            dict(ops.most_common()) | {"longest chain": chain, "by part": dict(parts.most_common())}, indent=1))
         print(f"loop body: {sum(ops.values())} instructions, the longest chain of dependent ones {chain}: "
-              f"{dict(ops.most_common(12))}", flush=True)
+              f"{dict(ops.most_common(12))}; by part: {dict(parts.most_common())}", flush=True)
     ts, _ = onl(ts, None, max(iterations, cfg.learning_starts // cfg.num_envs + 1), 10**9)  # past learning_starts
     snapshot = np.concatenate([np.ravel(x) for x in jax.tree.leaves(ts.nets.actor)])
     state = {"ts": ts}

@@ -83,3 +83,59 @@ def loop_body_ops(hlo: str | dict[str, list[str]], carry_dim: int) -> collection
     if body is not None:
         visit(body, "")
     return counts
+
+
+PARTS = (
+    ("physics (MJX)", "/mujoco/mjx/"),
+    ("env (mjflock)", "/mjflock/"),
+    ("replay buffer", "/training/core/buffer.py"),
+    ("update", "/training/core/networks.py"),
+    ("update", "/training/core/losses.py"),
+    ("update", "/training/core/optim.py"),
+)
+"""Where a kernel comes from: the part of the first (innermost) frame of its source whose file matches."""
+
+
+def loop_body_parts(hlo: str, carry_dim: int) -> collections.Counter:
+    """The main loop body's kernels (see :func:`loop_body_ops`) by the part of the iteration they come from.
+
+    Read from the source frames XLA keeps with each instruction (the text's ``StackFrames`` tables): the
+    innermost frame in one of :data:`PARTS`' files names the part; frames only in ``learner.py`` count as
+    ``update`` inside ``Learner.update``/``_agent_losses`` and as ``loop`` elsewhere; an instruction without
+    a frame (copies, fusions XLA made from several sources) as ``no source``. Nested loops' bodies are not
+    opened. ``hlo`` is the program's text.
+    """
+    def table(name):
+        block = re.search(rf"^{name}\n(.*?)(?:\n\n|\Z)", hlo, re.M | re.S)
+        return block.group(1).splitlines() if block else []
+
+    files = dict(re.match(r'(\d+) "(.*)"', line).groups() for line in table("FileNames"))
+    funcs = dict(re.match(r'(\d+) "(.*)"', line).groups() for line in table("FunctionNames"))
+    locs = {m.group(1): (files[m.group(2)], funcs[m.group(3)]) for line in table("FileLocations")
+            if (m := re.match(r"(\d+) \{file_name_id=(\d+) function_name_id=(\d+)", line))}
+    frames = {m.group(1): (m.group(2), m.group(3)) for line in table("StackFrames")
+              if (m := re.match(r"(\d+) \{file_location_id=(\d+) parent_frame_id=(\d+)", line))}
+
+    def part(frame):
+        seen = set()
+        learner = None
+        while frame in frames and frame not in seen:
+            seen.add(frame)
+            loc, frame = frames[frame]
+            path, func = locs[loc]
+            for name, needle in PARTS:
+                if needle in path:
+                    return name
+            if learner is None and path.endswith("/training/core/learner.py"):
+                learner = "update" if func.startswith(("Learner.update", "Learner._agent_losses")) else "loop"
+        return learner or "no source"
+
+    comps = computations(hlo)
+    counts: collections.Counter = collections.Counter()
+    for line in comps.get(main_loop_body(comps, carry_dim), []):
+        parsed = instruction(line)
+        if parsed is None or parsed[2] in NOT_KERNELS:
+            continue
+        frame = re.search(r"stack_frame_id=(\d+)", line)
+        counts[part(frame.group(1)) if frame else "no source"] += 1
+    return counts
