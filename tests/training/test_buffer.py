@@ -70,3 +70,27 @@ def test_indices_from_bits_cover_the_rows_uniformly():
     counts = np.bincount(idx, minlength=7)
     assert np.all(np.abs(counts / idx.size - 1 / 7) < 0.003)  # about 5 standard deviations
     assert np.all(np.asarray(rb.indices(bits[:10], jnp.int32(0))) == 0)  # an empty buffer reads row 0
+
+
+def test_rows_hold_every_field_exactly():
+    """A transition is one float32 row (obs, action, reward, next_obs, flags side by side) and comes back bit for bit."""
+    k = jax.random.split(jax.random.PRNGKey(3), 4)
+    data = rb.Transition(obs=jax.random.normal(k[0], (9, 3, 15)), action=jax.random.uniform(k[1], (9, 3, 2)),
+                         reward=jax.random.normal(k[2], (9, 3)).at[0, 0].set(jnp.nan),
+                         next_obs=jax.random.normal(k[3], (9, 3, 15)) * 1e30,
+                         terminated=jnp.arange(9) % 2 == 0, truncated=jnp.arange(9) % 3 == 0)
+    state = rb.from_arrays(data)
+    assert state.rows.shape == (9, 45 + 6 + 3 + 45 + 1 + 1) and state.rows.dtype == jnp.float32
+    assert rb.transition_bytes(jax.tree.map(lambda x: x[0], data)) == 4 * 101
+    back = rb.gather(state, jnp.arange(9))
+    for name in rb.Transition.__dataclass_fields__:
+        a, b = getattr(back, name), getattr(data, name)
+        assert a.dtype == b.dtype and a.shape == b.shape, name
+        np.testing.assert_array_equal(np.asarray(a).view(np.uint8), np.asarray(b).view(np.uint8), err_msg=name)
+    jax.tree.map(np.testing.assert_array_equal, state.data, data)
+
+
+def test_fields_of_other_dtypes_are_refused():
+    example = jax.tree.map(lambda x: x[0], _batch([0.0])).replace(reward=jnp.zeros((1,), jnp.int32))
+    with pytest.raises(ValueError, match="reward has dtype int32; it stores float32 and bool"):
+        rb.init(example, capacity=4)

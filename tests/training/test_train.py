@@ -119,7 +119,7 @@ def test_corrupt_checkpoint_is_refused(tmp_path, monkeypatch):
     checkpoint.save(old, tree, {})
     monkeypatch.undo()
     with pytest.raises(checkpoint.CheckpointError,
-                       match="has format 1, this mjflock reads 3 .*agent diameters.*MARLwD.*train the run again"):
+                       match="has format 1, this mjflock reads 4 .*agent diameters.*MARLwD.*one row.*train the run again"):
         checkpoint.load(old, tree)
     path.write_bytes(path.read_bytes()[:100])
     with pytest.raises(checkpoint.CheckpointError, match="corrupt or truncated"):

@@ -14,11 +14,12 @@ from pathlib import Path
 import jax
 import numpy as np
 
-FORMAT = 3
+FORMAT = 4
 """Bumped whenever a saved state would mean something else to this code, or train on differently."""
 CHANGES = {
     2: "actors see the other agents' positions in agent diameters instead of half-maps (d0584e9)",
     3: "MARLwD's demonstration samples join the TD minibatch instead of a TD loss of their own weight",
+    4: "the replay buffer keeps each transition as one row of numbers instead of an array per field",
 }
 """What changed at each format: why an older checkpoint is refused."""
 
