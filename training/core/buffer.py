@@ -1,6 +1,6 @@
 """A circular replay buffer as a frozen bundle of pure functions over a pytree state (Flashbax style).
 
-One buffer per run; every array has the capacity as its leading axis. A transition is
+One buffer per run, its rows (capacity, width) in one array. A transition is
 ``(obs (n, o), action (n, 2), reward (n,), next_obs (n, o), terminated ())``: ``terminated`` stops
 bootstrapping, a truncated episode stores its true last observation as ``next_obs`` and bootstraps.
 
