@@ -36,8 +36,10 @@ def load_policy(run_dir, seed: int = 0, variant: str | None = None):
 
     switches = stacked([v for v, _ in runs])
     keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(len(runs)))
-    template = jax.eval_shape(jax.vmap(learner.init), keys, switches)
-    template = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), template)
-    ts, _ = checkpoint.load(run_dir / "checkpoints" / "state.npz", template)
-    actor = jax.tree.map(lambda x: x[runs.index((variant, seed))], ts.nets.actor)
+    # Only the actors are read: the rest of a checkpoint is mostly replay buffers (120 MB per run at the
+    # paper's size), and checkpoints of older formats whose actors mean what ours do are taken too.
+    template = jax.eval_shape(jax.vmap(learner.init), keys, switches).nets.actor
+    actors = checkpoint.load_part(run_dir / "checkpoints" / "state.npz", template, ".nets.actor",
+                                  oldest=checkpoint.ACTORS_SINCE)
+    actor = jax.tree.map(lambda x: x[runs.index((variant, seed))], actors)
     return env, jax.jit(learner.policy_fn(actor))

@@ -126,6 +126,28 @@ def test_corrupt_checkpoint_is_refused(tmp_path, monkeypatch):
         checkpoint.load(path, tree)
 
 
+def test_load_part_reads_one_subtree_also_from_formats_whose_actors_are_ours(tmp_path, monkeypatch):
+    tree = {"buffer": jnp.zeros(5), "nets": {"actor": {"w": jnp.arange(3.0)}, "critic": jnp.ones(2)}}
+    actor = {"w": jax.ShapeDtypeStruct((3,), jnp.float32)}
+    path = tmp_path / "state.npz"
+    monkeypatch.setattr(checkpoint, "FORMAT", 3)  # written before the buffer became one array: same actors
+    checkpoint.save(path, tree, {})
+    monkeypatch.undo()
+    back = checkpoint.load_part(path, actor, "['nets']['actor']", oldest=checkpoint.ACTORS_SINCE)
+    np.testing.assert_array_equal(back["w"], [0.0, 1.0, 2.0])
+    with pytest.raises(checkpoint.CheckpointError, match="has format 3, this mjflock reads 4 .*one row"):
+        checkpoint.load(path, tree)  # a whole run cannot resume from it
+    with pytest.raises(checkpoint.CheckpointError, match="has no \\['nets'\\]\\['policy'\\]\\['w'\\]"):
+        checkpoint.load_part(path, actor, "['nets']['policy']", oldest=checkpoint.ACTORS_SINCE)
+    with pytest.raises(checkpoint.CheckpointError, match="shape"):
+        checkpoint.load_part(path, {"w": jax.ShapeDtypeStruct((4,), jnp.float32)}, "['nets']['actor']", oldest=2)
+    monkeypatch.setattr(checkpoint, "FORMAT", 1)  # actors that saw other input scaling
+    checkpoint.save(path, tree, {})
+    monkeypatch.undo()
+    with pytest.raises(checkpoint.CheckpointError, match="has format 1, this mjflock reads 2 to 4 .*agent diameters"):
+        checkpoint.load_part(path, actor, "['nets']['actor']", oldest=checkpoint.ACTORS_SINCE)
+
+
 def test_truncated_episodes_bootstrap_from_their_last_observation(program):
     # Start every env at step 99 so that the first online iteration truncates all that do not terminate.
     keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(len(program.runs)))

@@ -48,38 +48,86 @@ def save(path: str | os.PathLike, tree, meta: dict) -> None:
     os.replace(tmp, path)
 
 
-def load(path: str | os.PathLike, template) -> tuple[object, dict]:
-    """Load a checkpoint into the structure of ``template``; returns (tree, meta)."""
-    path = Path(path)
+ACTORS_SINCE = 2
+"""The oldest format whose trained actors act as this code's do: formats 3 and 4 changed how runs train
+and store their buffer, not what a saved actor means (:func:`load_part` reads actors back to it)."""
+
+
+def _open(path: Path, oldest: int) -> tuple[dict, object]:
+    """The checkpoint's header and its open archive (a context manager), or one clear CheckpointError."""
     if not path.exists():
         raise CheckpointError(f"no checkpoint at {path}: start the run without --resume.")
     try:
-        with np.load(path, allow_pickle=False) as z:
-            header = json.loads(str(z["__header__"]))
-            arrays = [z[f"a{i}"] for i in range(len(header["names"]))]
+        z = np.load(path, allow_pickle=False)
+        header = json.loads(str(z["__header__"]))
+        names = header["names"]
     except (zipfile.BadZipFile, KeyError, ValueError, OSError, EOFError, json.JSONDecodeError) as e:
         raise CheckpointError(
             f"checkpoint {path} is corrupt or truncated ({type(e).__name__}); delete it to restart the run "
             "from scratch, or restore a copy."
         ) from None
     found = header.get("format")
-    if found != FORMAT:
+    if not isinstance(found, int) or not oldest <= found <= FORMAT:
+        z.close()
         since = "; ".join(why for f, why in CHANGES.items() if not isinstance(found, int) or f > found)
+        reads = FORMAT if oldest == FORMAT else f"{oldest} to {FORMAT}"
         raise CheckpointError(
-            f"checkpoint {path} has format {found}, this mjflock reads {FORMAT} (since then: {since}); "
+            f"checkpoint {path} has format {found}, this mjflock reads {reads} (since then: {since}); "
             "train the run again, or use the mjflock version that wrote it."
         )
-    names = [name for name, _ in _named_leaves(template)]
-    if header["names"] != names:
-        raise CheckpointError(
-            f"checkpoint {path} holds a different state layout than this run's config; resume with the "
-            "config it was written with (the run folder's config.json)."
-        )
-    leaves, treedef = jax.tree_util.tree_flatten(template)
-    for name, arr, leaf in zip(names, arrays, leaves, strict=True):
+    if not isinstance(names, list):
+        z.close()
+        raise CheckpointError(f"checkpoint {path} is corrupt (its header lists no leaves); delete it or restore a copy.")
+    return header, z
+
+
+def _read(path: Path, z, names: list[str], wanted: list[str], leaves) -> list:
+    """The saved arrays named ``wanted``, checked against the template's ``leaves``."""
+    out = []
+    for name, leaf in zip(wanted, leaves, strict=True):
+        try:
+            arr = z[f"a{names.index(name)}"]
+        except (zipfile.BadZipFile, KeyError, ValueError, OSError, EOFError) as e:
+            raise CheckpointError(
+                f"checkpoint {path} is corrupt or truncated ({type(e).__name__}); delete it to restart the run "
+                "from scratch, or restore a copy."
+            ) from None
         if arr.shape != tuple(leaf.shape) or arr.dtype != leaf.dtype:
             raise CheckpointError(
                 f"checkpoint {path}: {name} has shape {arr.shape} {arr.dtype}, the run expects "
                 f"{tuple(leaf.shape)} {leaf.dtype}; resume with the config it was written with."
             )
-    return jax.tree_util.tree_unflatten(treedef, [jax.numpy.asarray(a) for a in arrays]), header["meta"]
+        out.append(jax.numpy.asarray(arr))
+    return out
+
+
+def load(path: str | os.PathLike, template) -> tuple[object, dict]:
+    """Load a checkpoint into the structure of ``template``; returns (tree, meta)."""
+    path = Path(path)
+    header, z = _open(path, FORMAT)
+    with z:
+        names = [name for name, _ in _named_leaves(template)]
+        if header["names"] != names:
+            raise CheckpointError(
+                f"checkpoint {path} holds a different state layout than this run's config; resume with the "
+                "config it was written with (the run folder's config.json)."
+            )
+        leaves, treedef = jax.tree_util.tree_flatten(template)
+        return jax.tree_util.tree_unflatten(treedef, _read(path, z, names, names, leaves)), header["meta"]
+
+
+def load_part(path: str | os.PathLike, template, prefix: str, oldest: int = FORMAT):
+    """Only the saved subtree at ``prefix`` (a leaf-name prefix such as ``.nets.actor``), shaped like ``template``.
+
+    Reads nothing else (a run's replay buffers are most of its checkpoint), and takes checkpoints of
+    formats ``oldest`` to :data:`FORMAT`: :data:`ACTORS_SINCE` for actors.
+    """
+    path = Path(path)
+    header, z = _open(path, oldest)
+    with z:
+        wanted = [prefix + name for name, _ in _named_leaves(template)]
+        missing = [name for name in wanted if name not in header["names"]]
+        if missing:
+            raise CheckpointError(f"checkpoint {path} has no {missing[0]}: it was not written by this kind of run.")
+        leaves, treedef = jax.tree_util.tree_flatten(template)
+        return jax.tree_util.tree_unflatten(treedef, _read(path, z, header["names"], wanted, leaves))
