@@ -13,7 +13,8 @@
 #
 # Run from the repository root on the device machine, carrying .whl (bash ../shared/device/fetch-wheels.sh)
 # and, for `measure`, the baseline archive named by BASELINE (default 771687c: git archive of that commit's
-# mjflock training benchmarks assets). Everything it keeps is written under $OUT.
+# mjflock training benchmarks assets). Everything it keeps is written under $OUT, one .tgz per step
+# (unpack here: for f in FILES_AT/*.tgz; do tar xzf $f -C DIR; done).
 set -uo pipefail
 mode="${1:-}"
 case "$mode" in first|measure|study|paper) ;; *) echo "usage: bash benchmarks/gpu_session.sh first|measure|study|paper" >&2; exit 2;; esac
@@ -27,6 +28,13 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv
 quiet() {  # a log's last lines without progress-bar frames, then the last frame
   tr '\r' '\n' < "$1" | grep -v warp | grep . > "$1.lines"
   grep -v "it/s\|upd/s\|ep/s" "$1.lines" | tail -"$2"; grep "it/s\|upd/s\|ep/s" "$1.lines" | tail -1; rm -f "$1.lines"
+}
+bundle() {  # NAME: every loose file in $OUT into $OUT/NAME.tgz (only 8 files come back from a call; a step
+  # writes up to 7), so that what a step measured is kept even if a later step is cut off
+  local files; files=$(cd "$OUT" && find . -maxdepth 1 -type f ! -name '*.tgz' -printf '%f\n')
+  [ -n "$files" ] || return 0
+  # shellcheck disable=SC2086
+  (cd "$OUT" && tar czf "$1.tgz" $files && rm -f $files)
 }
 paper_run() {  # TIMEOUT STOP_SECONDS LINES [OPTIONS...]: part of a paper-preset run, projected to the whole
   local limit=$1 stop=$2 lines=$3; shift 3
@@ -57,18 +65,21 @@ case "$mode" in
     read -r pwd_opts tput_opts < <(python3 benchmarks/gpu_session_pick.py "$OUT/latency.json")
     [ "${pwd_opts:--}" = - ] && pwd_opts=""; [ "${tput_opts:--}" = - ] && tput_opts=""
     echo "fastest: ${pwd_opts:-the defaults}" | tr ',' ' '
+    gzip -f "$OUT"/iter_hlo*.txt; bundle latency
     # shellcheck disable=SC2086
     paper_run 190 140 6 --protocol.checkpoint-seconds 600 ${pwd_opts//,/ }
+    bundle paper
     # shellcheck disable=SC2086
     throughput 130 12 ${tput_opts//,/ }
-    gzip -f "$OUT"/iter_hlo*.txt ;;
+    bundle train ;;
   measure)
     [ -d "$BASELINE" ] || { echo "the baseline archive $BASELINE is missing: carry it" >&2; exit 1; }
     timeout 280 python3 benchmarks/iteration_latency.py --iterations 1000 --reps 3 --k-envs --scheduling CONCURRENT \
       --baseline "$BASELINE" --hlo-out "$OUT/iter_hlo.txt" --out "$OUT/latency.json" > "$OUT/latency.log" 2>&1
     quiet "$OUT/latency.log" 32
+    gzip -f "$OUT"/iter_hlo*.txt; bundle latency
     throughput 230 22
-    gzip -f "$OUT"/iter_hlo*.txt ;;
+    bundle train ;;
   study)
     timeout 575 python3 results/study.py --seeds 10 --preset cpu --budget-seconds 530 --runs-dir /tmp/runs \
       --raw-dir /tmp/raw > "$OUT/study.log" 2>&1
@@ -76,6 +87,7 @@ case "$mode" in
     quiet "$OUT/study.log" 40
     tar czf "$OUT/raw.tgz" -C /tmp raw ;;  # then here: tar xzf raw.tgz -C results && python results/build.py
   paper)
-    paper_run 290 230 8 ;;
+    paper_run 290 230 8
+    bundle paper ;;
 esac
 ls -la "$OUT"
