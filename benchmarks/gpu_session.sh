@@ -61,6 +61,7 @@ case "$mode" in
       --baseline "$BASELINE" --hlo-out "$OUT/iter_hlo.txt" --out "$OUT/latency.json" > "$OUT/latency.log" 2>&1
     echo "latency exited with $? (124: cut off by its timeout; the rows done are in latency.json)"
     quiet "$OUT/latency.log" 14
+    grep "^loop body" "$OUT/latency.log"  # kernels by kind and by part, beside session 6's 174
     # The fastest of the four orders and modes (ties to the default), as options of each command.
     read -r pwd_opts tput_opts < <(python3 benchmarks/gpu_session_pick.py "$OUT/latency.json")
     [ "${pwd_opts:--}" = - ] && pwd_opts=""; [ "${tput_opts:--}" = - ] && tput_opts=""
@@ -77,6 +78,7 @@ case "$mode" in
     timeout 280 python3 benchmarks/iteration_latency.py --iterations 1000 --reps 3 --k-envs --scheduling CONCURRENT \
       --baseline "$BASELINE" --hlo-out "$OUT/iter_hlo.txt" --out "$OUT/latency.json" > "$OUT/latency.log" 2>&1
     quiet "$OUT/latency.log" 32
+    grep "^loop body" "$OUT/latency.log"
     gzip -f "$OUT"/iter_hlo*.txt; bundle latency
     throughput 230 22
     bundle train ;;
