@@ -31,9 +31,14 @@ def test_online_chunk_writes_the_buffer_in_place(env, num_envs, updates, sample_
     hlo = chunk.lower(ts, demos, ITERATIONS, 10**9).compile().as_text()
     copies = copies_with_dim(hlo, CAPACITY)
     assert not copies, copies[:3]
+    comps = computations(hlo)
+    # One write of the buffer per iteration: its rows are one array (buffer.pack), not one per field (6 before 0617d40).
+    capacity = has_dim(CAPACITY)
+    writes = [i[0] for line in comps[main_loop_body(comps, CAPACITY)]
+              if (i := instruction(line)) and i[2] not in NOT_KERNELS and capacity.search(i[1])]
+    assert len(writes) == 1, writes
     # Nothing in the loop body is shaped by the chunk's length: no statistic is stacked per iteration (at
     # 771687c, 11 such writes per iteration; learner.online_chunk carries sums instead).
-    comps = computations(hlo)
     sized = has_dim(ITERATIONS)
     stacked_out = [line for line in comps[main_loop_body(comps, CAPACITY)]
                    if (i := instruction(line)) and i[2] not in NOT_KERNELS and sized.search(i[1])]
