@@ -53,19 +53,29 @@ ACTORS_SINCE = 2
 and store their buffer, not what a saved actor means (:func:`load_part` reads actors back to it)."""
 
 
+_BROKEN = (zipfile.BadZipFile, KeyError, ValueError, OSError, EOFError, json.JSONDecodeError)
+"""What reading a damaged archive raises."""
+
+
+def _corrupt(path: Path, e: Exception) -> CheckpointError:
+    return CheckpointError(f"checkpoint {path} is corrupt or truncated ({type(e).__name__}); delete it to restart "
+                           "the run from scratch, or restore a copy.")
+
+
 def _open(path: Path, oldest: int) -> tuple[dict, object]:
     """The checkpoint's header and its open archive (a context manager), or one clear CheckpointError."""
     if not path.exists():
         raise CheckpointError(f"no checkpoint at {path}: start the run without --resume.")
     try:
         z = np.load(path, allow_pickle=False)
+    except _BROKEN as e:
+        raise _corrupt(path, e) from None
+    try:
         header = json.loads(str(z["__header__"]))
         names = header["names"]
-    except (zipfile.BadZipFile, KeyError, ValueError, OSError, EOFError, json.JSONDecodeError) as e:
-        raise CheckpointError(
-            f"checkpoint {path} is corrupt or truncated ({type(e).__name__}); delete it to restart the run "
-            "from scratch, or restore a copy."
-        ) from None
+    except _BROKEN as e:
+        z.close()
+        raise _corrupt(path, e) from None
     found = header.get("format")
     if not isinstance(found, int) or not oldest <= found <= FORMAT:
         z.close()
@@ -83,15 +93,13 @@ def _open(path: Path, oldest: int) -> tuple[dict, object]:
 
 def _read(path: Path, z, names: list[str], wanted: list[str], leaves) -> list:
     """The saved arrays named ``wanted``, checked against the template's ``leaves``."""
+    position = {name: i for i, name in enumerate(names)}
     out = []
     for name, leaf in zip(wanted, leaves, strict=True):
         try:
-            arr = z[f"a{names.index(name)}"]
-        except (zipfile.BadZipFile, KeyError, ValueError, OSError, EOFError) as e:
-            raise CheckpointError(
-                f"checkpoint {path} is corrupt or truncated ({type(e).__name__}); delete it to restart the run "
-                "from scratch, or restore a copy."
-            ) from None
+            arr = z[f"a{position[name]}"]
+        except _BROKEN as e:
+            raise _corrupt(path, e) from None
         if arr.shape != tuple(leaf.shape) or arr.dtype != leaf.dtype:
             raise CheckpointError(
                 f"checkpoint {path}: {name} has shape {arr.shape} {arr.dtype}, the run expects "
