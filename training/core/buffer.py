@@ -51,11 +51,16 @@ def width(lay: Layout) -> int:
     return sum(math.prod(shape) for shape, _ in lay)
 
 
+def _lead(batch: Transition, lay: Layout) -> tuple[int, ...]:
+    """The leading axes of a batch of transitions (before each field's own shape)."""
+    x = jax.tree.leaves(batch)[0]
+    return x.shape[:x.ndim - len(lay[0][0])]
+
+
 def pack(batch: Transition, lay: Layout) -> jax.Array:
     """Transitions (any leading axes) as rows (..., :func:`width`) of float32."""
-    leaves = jax.tree.leaves(batch)
-    lead = leaves[0].shape[:leaves[0].ndim - len(lay[0][0])]
-    return jnp.concatenate([x.reshape(lead + (-1,)).astype(jnp.float32) for x in leaves], axis=-1)
+    lead = _lead(batch, lay)
+    return jnp.concatenate([x.reshape(lead + (-1,)).astype(jnp.float32) for x in jax.tree.leaves(batch)], axis=-1)
 
 
 def unpack(rows: jax.Array, lay: Layout) -> Transition:
@@ -100,8 +105,7 @@ def _capacity(state: BufferState) -> int:
 
 
 def _count(batch: Transition, lay: Layout) -> int:
-    x = jax.tree.leaves(batch)[0]
-    return x.shape[x.ndim - len(lay[0][0]) - 1]
+    return _lead(batch, lay)[-1]
 
 
 def add(state: BufferState, batch: Transition) -> BufferState:
