@@ -92,7 +92,7 @@ class RunConfig:
     """One training program: variants × seeds on one arena."""
 
     preset: Literal["cpu", "paper", "smoke"] = "cpu"
-    """Which built-in protocol the other defaults come from (see ``training/core/presets``)."""
+    """Which built-in protocol the other defaults come from (``PRESETS`` at the end of this module)."""
     arena: str = "flocking"
     """Arena name (``mjflock.registered()``) or path to an MJCF file."""
     variants: tuple[str, ...] = ("pwd",)
@@ -113,7 +113,8 @@ class RunConfig:
     """Also write metrics.jsonl as TensorBoard event files under run_dir/tensorboard/ at the end (needs
     ``pip install 'mjflock[tensorboard]'``; off by default: metrics.jsonl is the record)."""
     distributed: bool = False
-    """Call ``jax.distributed.initialize()`` first (one process per host; see docs/scale-out.md)."""
+    """Call ``jax.distributed.initialize()`` first: one process per host, each started with the same command
+    (the README's "Run the paper (GPU)")."""
     gpu_scheduling: Literal["default", "LHS", "CONCURRENT", "SERIALIZE"] = "default"
     """How XLA orders the kernels of a GPU program's CUDA graphs (``xla_gpu_command_buffer_scheduling_mode``):
     'default' leaves XLA's choice (LHS: one after another); CONCURRENT orders them only by the buffers
