@@ -355,6 +355,10 @@ def _check(m: mujoco.MjModel, xml: str, src: str) -> Arena:
     if np.ptp(cutoffs) > 1e-9:
         raise ArenaError(f"arena {src}: all rangefinders must have the same cutoff.")
 
+    if m.nmat == 0:  # MJX's rangefinder reads a geom's material colour, and indexes an empty table without one
+        raise ArenaError(f"arena {src} has no <material>, which MJX's rangefinders need; add one to <asset>, e.g. "
+                         '<asset><material name="grey" rgba="0.5 0.5 0.5 1"/></asset> (it need not be used).')
+
     t = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "target")
     if t < 0:
         raise ArenaError(f"arena {src} has no target; add <site name=\"target\" .../> to <worldbody>.")

@@ -86,6 +86,8 @@ def test_the_shipped_arena_loads():
                  id="ellipsoid"),
     pytest.param(drop(FLOCKING, r'<numeric name="map_size"'), r'has no <numeric name="map_size">: add it inside <custom>',
                  id="no-map-size"),
+    pytest.param(re.sub(r' material="\w+"', "", drop(FLOCKING, r"<material ")),
+                 r"has no <material>, which MJX's rangefinders need; add one to <asset>", id="no-material"),
 ])
 def test_broken_arena_is_refused_with_one_clear_error(xml, match):
     refused(xml, match)
