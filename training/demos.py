@@ -4,7 +4,8 @@ Make one (a progress bar while it runs, a one-line summary at the end)::
 
     python -m training.demos --arena flocking --setting standard --episodes 3000 --seed 0
 
-which writes ``data/demos/flocking-standard-3000-s0.npz`` (relative to the working directory) and
+which writes ``data/demos/flocking-standard-3000-s0-<sha>.npz`` (relative to the working directory; ``<sha>``
+is the first 8 hex digits of the arena file's sha256, so an edited arena gets a file of its own) and
 refuses to replace an existing file unless ``--overwrite``. Training calls :func:`ensure_demos`
 (load the file if it is there and fits, else make it) or :func:`load_demos`. The 3,000 episodes take
 about 37 s of generation, compile included, and 53 s for the whole command, on the 2-core CPU while
@@ -110,9 +111,13 @@ class Demos:
         return {name: getattr(self, name) for name in (*_STEP_ARRAYS, *_EPISODE_ARRAYS)}
 
 
-def default_path(arena_name: str, setting: str, episodes: int, seed: int) -> Path:
-    """``data/demos/{arena}-{setting}-{episodes}-s{seed}.npz``, relative to the working directory."""
-    return DEMO_DIR / f"{arena_name}-{setting}-{episodes}-s{seed}.npz"
+def default_path(arena: mjflock.Arena, setting: str, episodes: int, seed: int) -> Path:
+    """``data/demos/{arena}-{setting}-{episodes}-s{seed}-{sha}.npz``, relative to the working directory.
+
+    ``sha``: the first 8 hex digits of the arena's sha256, so that an edited arena, or another file of the
+    same name, gets demonstrations of its own instead of a refusal of the first one's.
+    """
+    return DEMO_DIR / f"{arena.name}-{setting}-{episodes}-s{seed}-{arena.sha256[:8]}.npz"
 
 
 def _params_dict(params: mjflock.Params) -> dict[str, float | int]:
@@ -193,6 +198,9 @@ def load_demos(path: str | os.PathLike, env: mjflock.FlockEnv, params: mjflock.P
     make = "make it with `python -m training.demos`"
     if not path.is_file():
         raise DemoError(f"no demonstration file at {path}; {make}.")
+    if not zipfile.is_zipfile(path):  # numpy would blame pickled data for any file that is not an archive
+        raise DemoError(f"{path} is not a demonstration file (not an .npz archive, or a truncated one); pass the path "
+                        f"of one, or if it was one, delete it and {make} again.")
     try:
         with np.load(path, allow_pickle=False) as f:
             names = set(f.files)
@@ -207,8 +215,9 @@ def load_demos(path: str | os.PathLike, env: mjflock.FlockEnv, params: mjflock.P
     except DemoError:
         raise
     except (OSError, ValueError, TypeError, EOFError, zipfile.BadZipFile, KeyError) as e:
-        raise DemoError(f"demonstration file {path} is truncated or corrupt ({type(e).__name__}: {e}); "
-                        f"delete it and {make} again.") from None
+        raise DemoError(f"demonstration file {path} cannot be read as one ({type(e).__name__}: {e}): it is not a "
+                        f"file of `python -m training.demos`, or it is truncated; if it is ours, delete it and {make} "
+                        "again.") from None
 
     def refuse(problem: str, fix: str = f"{make} for this env") -> DemoError:
         return DemoError(f"demonstration file {path} {problem}; {fix}.")
@@ -258,7 +267,7 @@ def ensure_demos(env: mjflock.FlockEnv, setting: str = "standard", episodes: int
     ``path`` defaults to :func:`default_path`. A file that is there but was made for another env or
     with another setting, number of episodes or seed is refused (:class:`DemoError`), never replaced.
     """
-    path = Path(path) if path is not None else default_path(env.arena.name, setting, episodes, seed)
+    path = Path(path) if path is not None else default_path(env.arena, setting, episodes, seed)
     if path.exists():
         demos = load_demos(path, env, params)
         m = demos.metadata
@@ -286,7 +295,7 @@ class Args:
     seed: int = 0
     """Seed of the episodes' layouts (episode e resets from split(PRNGKey(seed), episodes)[e])."""
     out: str | None = None
-    """Output .npz; default data/demos/{arena}-{setting}-{episodes}-s{seed}.npz."""
+    """Output .npz; default data/demos/{arena}-{setting}-{episodes}-s{seed}-{sha}.npz (sha: the arena file's, 8 digits)."""
     overwrite: bool = False
     """Replace an existing output file."""
     chunk_size: int = 500
@@ -297,7 +306,7 @@ def main(args: Args) -> Path:
     """Generate and save the dataset ``args`` describes; returns its path."""
     apf.preset(args.setting)
     env = mjflock.make(args.arena)
-    out = Path(args.out) if args.out else default_path(env.arena.name, args.setting, args.episodes, args.seed)
+    out = Path(args.out) if args.out else default_path(env.arena, args.setting, args.episodes, args.seed)
     if out.exists() and not args.overwrite:
         raise FileExistsError(f"demonstration file {out} already exists; pass --overwrite to replace it or "
                               "choose another --out.")
@@ -309,6 +318,6 @@ def main(args: Args) -> Path:
 
 if __name__ == "__main__":
     try:
-        main(tyro.cli(Args))
+        main(tyro.cli(Args, prog=f"python -m {__spec__.name}" if __spec__ else None))
     except (FileExistsError, ValueError) as e:
         sys.exit(f"error: {e}")

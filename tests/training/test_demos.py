@@ -24,6 +24,8 @@ def data(env):
 @pytest.fixture(scope="module")
 def saved(data, tmp_path_factory):
     return demos.save_demos(data, tmp_path_factory.mktemp("demos") / "standard.npz")
+NOT_AN_ARCHIVE = r"is not a demonstration file \(not an \.npz archive, or a truncated one\); pass the path of one"
+UNREADABLE = "cannot be read as one .*: it is not a file of `python -m training.demos`, or it is truncated"
 
 
 def rewrite(src, dst, drop=(), **replace):
@@ -75,14 +77,14 @@ def test_refuses_truncated_file(env, saved, tmp_path):
     bad = tmp_path / "cut.npz"
     raw = saved.read_bytes()
     bad.write_bytes(raw[: len(raw) // 2])
-    with pytest.raises(DemoError, match="is truncated or corrupt"):
+    with pytest.raises(DemoError, match=NOT_AN_ARCHIVE):
         demos.load_demos(bad, env)
 
 
 def test_refuses_garbage_bytes(env, tmp_path):
     bad = tmp_path / "garbage.npz"
     bad.write_bytes(np.random.default_rng(0).bytes(4096))
-    with pytest.raises(DemoError, match="is truncated or corrupt"):
+    with pytest.raises(DemoError, match=NOT_AN_ARCHIVE):
         demos.load_demos(bad, env)
 
 
@@ -92,7 +94,7 @@ def test_refuses_corrupt_member(env, saved, tmp_path):
     with zipfile.ZipFile(saved) as src, zipfile.ZipFile(bad, "w") as dst:
         for item in src.infolist():
             dst.writestr(item, b"not an array" if item.filename == "reward.npy" else src.read(item))
-    with pytest.raises(DemoError, match="is truncated or corrupt"):
+    with pytest.raises(DemoError, match=UNREADABLE):
         demos.load_demos(bad, env)
 
 
@@ -150,12 +152,26 @@ def test_ensure_demos_loads_matching_file_and_refuses_another(env, data, saved):
 def test_ensure_demos_makes_missing_file(env, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     made = demos.ensure_demos(env, "worse", EPISODES, seed=3)
-    path = tmp_path / "data" / "demos" / "flocking-worse-100-s3.npz"
+    path = tmp_path / "data" / "demos" / f"flocking-worse-100-s3-{env.arena.sha256[:8]}.npz"
     assert path.is_file() and made.metadata["controller"]["setting"] == "worse"
     out = capsys.readouterr()
     assert "100 episodes" in out.out and "success rate" in out.out
     assert "100/100" in out.err  # the progress bar reached the end
     np.testing.assert_array_equal(demos.load_demos(path, env).action, made.action)
+
+
+def test_default_path_tells_edited_arenas_apart(env, tmp_path):
+    """An edited arena (or another file of the same name) gets demonstrations of its own, not the refusal of
+    the first one's."""
+    xml = (mjflock.ASSETS / "flocking.xml").read_text()
+    copy = tmp_path / "flocking.xml"
+    copy.write_text(xml.replace('<numeric name="map_size" data="36"/>', '<numeric name="map_size" data="38"/>'))
+    edited = mjflock.load_arena(copy)
+    assert edited.name == env.arena.name and edited.sha256 != env.arena.sha256
+    a, b = (demos.default_path(arena, "standard", 3000, 0) for arena in (env.arena, edited))
+    assert a != b and a.parent == b.parent == demos.DEMO_DIR
+    copy.write_text(xml)
+    assert a == demos.default_path(mjflock.load_arena(copy), "standard", 3000, 0)
 
 
 def test_cli(env, tmp_path, capsys, monkeypatch):
