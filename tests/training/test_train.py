@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import signal
 import subprocess
 import sys
 
@@ -90,6 +91,65 @@ def test_resume_at_every_chunk_equals_uninterrupted_run(program, uninterrupted, 
     assert times[-1][1] > times[-1][0]
 
 
+def _rows_without_times(run_dir):
+    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    return [{k: v for k, v in r.items() if k not in ("wall_s", "run_s")} for r in rows]
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_stops_the_run_at_the_chunk_boundary_with_a_checkpoint(program, uninterrupted, tmp_path, capsys, signum):
+    """Ctrl-C (or a SIGTERM) during a chunk lets it end, saves a checkpoint and says how to continue; resumed, the
+    run ends as an uninterrupted one."""
+    full, full_dir = uninterrupted
+    run_dir = tmp_path / "signalled"
+    stopping = program.with_changes(run_dir=str(run_dir))
+    real, calls = stopping.programs.online, []
+
+    def online(*args):
+        calls.append(1)
+        if len(calls) == 2:
+            signal.raise_signal(signum)  # arrives while the chunk is running
+        return real(*args)
+
+    stopping.programs = stopping.programs._replace(online=online)
+    before = signal.getsignal(signum)
+    out = stopping.run()
+    assert out["stopped"] and out["signal"] == signum and len(calls) == 2  # that chunk ended, no other began
+    err = capsys.readouterr().err
+    name = signal.Signals(signum).name
+    assert f"{name}: stopping at the end of this chunk" in err
+    assert f"stopped by {name}, checkpoint saved; continue with: python -m training.compare --run-dir {run_dir} " \
+           "--resume" in err
+    assert signal.getsignal(signum) is before  # the handlers are put back
+    out = program.with_changes(run_dir=str(run_dir), resume=True).run()
+    assert out["entries"] == full["entries"]
+    assert _rows_without_times(run_dir) == _rows_without_times(full_dir)
+
+
+def test_resume_before_the_first_checkpoint_starts_the_run_over(program, uninterrupted, tmp_path, capsys):
+    """A command killed before its first checkpoint leaves config.json and some rows; --resume starts it over."""
+    full, full_dir = uninterrupted
+    run_dir = tmp_path / "early"
+    program.with_changes(run_dir=str(run_dir))._make_folder(run_dir)
+    (run_dir / "metrics.jsonl").write_text('{"kind": "train", "phase": "pretrain"}\n')
+    out = program.with_changes(run_dir=str(run_dir), resume=True).run()
+    assert "has no checkpoint yet; starting the run from its beginning" in capsys.readouterr().err
+    assert out["entries"] == full["entries"]
+    assert _rows_without_times(run_dir) == _rows_without_times(full_dir)
+
+
+def test_a_run_refused_while_setting_up_leaves_no_folder(program, tmp_path):
+    not_demos = tmp_path / "notes.json"
+    not_demos.write_text('{"a": 1}')
+    run_dir = tmp_path / "refused"
+    bad = program.with_changes(run_dir=str(run_dir), protocol=dataclasses.replace(program.cfg.protocol,
+                                                                                demo_path=str(not_demos)))
+    with pytest.raises(ValueError, match="notes.json"):
+        bad.run()
+    assert not run_dir.exists()
+    assert not_demos.read_text() == '{"a": 1}'  # the user's file is left as it was
+
+
 def test_tensorboard_option_writes_event_files(program, uninterrupted, tmp_path):
     _, run_dir = uninterrupted
     assert not (run_dir / "tensorboard").exists()  # off by default
@@ -165,9 +225,10 @@ def test_truncated_episodes_bootstrap_from_their_last_observation(program):
 
 
 @pytest.mark.parametrize("args,message", [
-    (["--learner.gamma", "1.5"], "gamma"),
+    (["--learner.gamma", "1.5"], "invalid learner config (the --learner.* options): gamma must lie in [0, 1)."),
     (["--variants", "nope"], "unknown variant"),
-    (["--protocol.episodes", "0"], "episodes"),
+    (["--protocol.episodes", "0"], "invalid protocol (the --protocol.* options): episodes must be at least 1."),
+    (["--num-seeds", "0"], "num_seeds (--num-seeds) must be at least 1."),
     (["--preset", "huge"], "unknown --preset"),
     (["--gpu-scheduling", "BOGUS"], "--gpu-scheduling"),
 ])
@@ -210,3 +271,18 @@ def test_load_policy_and_replay_a_trained_run(uninterrupted, tmp_path):
         load_policy(run_dir, seed=7)
     out = replay.main(replay.Args(source="run", path=run_dir, episodes=(1,), out=tmp_path / "run.rrd"))
     assert out.exists() and out.stat().st_size > 0
+
+
+def test_resume_says_which_flags_its_config_overrides(tmp_path, capsys):
+    from training.core.cli import parse
+
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    saved = RunConfig(preset="smoke", num_seeds=2, run_dir=str(run_dir))
+    (run_dir / "config.json").write_text(json.dumps(dataclasses.asdict(saved)))
+    cfg = parse(("pwd",), ["--resume", "--run-dir", str(run_dir), "--num-seeds", "5", "--preset=cpu",
+                           "--stop-after-seconds", "60"])
+    assert (cfg.num_seeds, cfg.preset, cfg.stop_after_seconds, cfg.resume) == (2, "smoke", 60.0, True)
+    assert "ignoring --num-seeds, --preset" in capsys.readouterr().err
+    parse(("pwd",), ["--resume", "--run-dir", str(run_dir)])
+    assert "ignoring" not in capsys.readouterr().err

@@ -65,7 +65,7 @@ def _corrupt(path: Path, e: Exception) -> CheckpointError:
 def _open(path: Path, oldest: int) -> tuple[dict, object]:
     """The checkpoint's header and its open archive (a context manager), or one clear CheckpointError."""
     if not path.exists():
-        raise CheckpointError(f"no checkpoint at {path}: start the run without --resume.")
+        raise CheckpointError(f"no checkpoint at {path}: the run has not written one yet.")
     try:
         z = np.load(path, allow_pickle=False)
     except _BROKEN as e:

@@ -21,6 +21,10 @@ def _preset_from_argv(argv: list[str]) -> str:
     return "cpu"
 
 
+_RESUME_FLAGS = {"--resume", "--run-dir", "--run_dir", "--stop-after-seconds", "--stop_after_seconds"}
+"""The flags a resumed run takes from the command line; every other setting comes from its config.json."""
+
+
 def parse(variants: tuple[str, ...], argv: list[str] | None = None, description: str = "") -> RunConfig:
     """A RunConfig from the command line; the preset fills the defaults, flags override them."""
     argv = sys.argv[1:] if argv is None else argv
@@ -29,7 +33,9 @@ def parse(variants: tuple[str, ...], argv: list[str] | None = None, description:
         raise SystemExit(f"error: unknown --preset {preset!r}: choose from {', '.join(PRESETS)}.")
     protocol, learner = PRESETS[preset]
     default = RunConfig(preset=preset, variants=variants, protocol=protocol, learner=learner)
-    cfg = tyro.cli(RunConfig, default=default, args=argv, description=description)
+    spec = getattr(sys.modules.get("__main__"), "__spec__", None)  # usage lines say `python -m training.pwd`
+    cfg = tyro.cli(RunConfig, default=default, args=argv, description=description,
+                   prog=f"python -m {spec.name}" if spec else None)
     if cfg.resume:
         if cfg.run_dir is None:
             raise SystemExit("error: --resume needs --run-dir (the run folder to continue).")
@@ -38,6 +44,10 @@ def parse(variants: tuple[str, ...], argv: list[str] | None = None, description:
             raise SystemExit(f"error: --resume: {path} does not exist; start the run without --resume.")
         saved = config_from_json(json.loads(path.read_text()))
         cfg = dataclasses.replace(saved, resume=True, run_dir=cfg.run_dir, stop_after_seconds=cfg.stop_after_seconds)
+        ignored = sorted({a.split("=", 1)[0] for a in argv if a.startswith("--")} - _RESUME_FLAGS)
+        if ignored:
+            print(f"--resume: {path} sets this run; ignoring {', '.join(ignored)} (only --run-dir and "
+                  "--stop-after-seconds apply to a resumed run).", file=sys.stderr)
     try:
         return cfg.validate()
     except ValueError as e:
@@ -47,6 +57,11 @@ def parse(variants: tuple[str, ...], argv: list[str] | None = None, description:
 def main(variants: tuple[str, ...], description: str) -> dict:
     cfg = parse(variants, description=description)
     try:
-        return Program(cfg).run()
+        out = Program(cfg).run()
     except (FileExistsError, FileNotFoundError, ValueError) as e:
         raise SystemExit(f"error: {e}") from None
+    except KeyboardInterrupt:  # before the training loop, or a second Ctrl-C inside it
+        raise SystemExit("interrupted: nothing written since the run's last checkpoint (if any).") from None
+    if out.get("signal") is not None:
+        raise SystemExit(128 + out["signal"])  # the shell's code for a command a signal ended
+    return out

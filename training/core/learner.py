@@ -102,7 +102,7 @@ class LearnerConfig:
         ]
         for ok, msg in checks:
             if not ok:
-                raise ValueError(f"invalid learner config: {msg}.")
+                raise ValueError(f"invalid learner config (the --learner.* options): {msg}.")
         return self
 
 

@@ -22,7 +22,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -60,7 +62,8 @@ class Protocol:
     """Demonstration episodes (the paper: 3,000; 'fewer': 1,500)."""
     demo_seed: int = 0
     demo_path: str | None = None
-    """Demonstration file; default data/demos/<arena>-<setting>-<episodes>-s<seed>.npz, made if missing."""
+    """Demonstration file; default data/demos/<arena>-<setting>-<episodes>-s<seed>-<sha>.npz (``<sha>``: 8 hex digits
+    of the arena file's sha256), made if missing."""
     chunk_pretrain: int = 5_000
     """Pretraining updates per compiled call (the host logs and checkpoints between calls)."""
     chunk_online: int = 2_000
@@ -83,7 +86,7 @@ class Protocol:
         ]
         for ok, msg in checks:
             if not ok:
-                raise ValueError(f"invalid protocol: {msg}.")
+                raise ValueError(f"invalid protocol (the --protocol.* options): {msg}.")
         return self
 
 
@@ -131,9 +134,9 @@ class RunConfig:
         if len(set(self.variants)) != len(self.variants):
             raise ValueError("each variant may be listed once.")
         if self.num_seeds < 1:
-            raise ValueError("num_seeds must be at least 1.")
+            raise ValueError("num_seeds (--num-seeds) must be at least 1.")
         if self.stop_after_seconds is not None and self.stop_after_seconds <= 0:
-            raise ValueError("stop_after_seconds must be positive.")
+            raise ValueError("stop_after_seconds (--stop-after-seconds) must be positive.")
         if self.distributed and not self.shard:
             raise ValueError("--distributed needs --shard (the runs are spread over the processes' devices).")
         self.protocol.validate()
@@ -173,6 +176,41 @@ def bootstrap_ci(values, num: int = 10_000, seed: int = 0) -> tuple[float, float
     return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
 
 
+class _Signals:
+    """While open, SIGINT (Ctrl-C) and SIGTERM ask the training loop to stop at its next chunk boundary.
+
+    The loop then writes a checkpoint and prints the command that continues the run, as
+    ``stop_after_seconds`` does. A chunk's state cannot be saved halfway (its inputs are donated to it),
+    so the first signal waits for the chunk to end; a second one acts at once, with the handlers that
+    were there before (Ctrl-C raises ``KeyboardInterrupt``). Outside the main thread nothing is installed.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.received: int | None = None
+        self._before: dict = {}
+
+    def __enter__(self) -> _Signals:
+        if threading.current_thread() is threading.main_thread():
+            self._before = {s: signal.signal(s, self._handle) for s in self.SIGNALS}
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for s, handler in self._before.items():
+            signal.signal(s, handler)
+        self._before = {}
+
+    def _handle(self, signum, frame):
+        if self.received is not None:  # the second one: what it would have done without us
+            self.__exit__()
+            signal.raise_signal(signum)
+            return
+        self.received = signum
+        print(f"\n{signal.Signals(signum).name}: stopping at the end of this chunk with a checkpoint "
+              "(send it again to quit at once, without one)", file=sys.stderr, flush=True)
+
+
 class Program:
     """Train ``config.variants`` × ``config.num_seeds`` runs in one vmapped program."""
 
@@ -191,13 +229,18 @@ class Program:
         self.sharding = self._run_sharding() if config.shard else None
         self.programs = chunk_programs(self.learner, config.gpu_scheduling, self.sharding)
 
-    def _stopped(self) -> dict:
-        """What a run that reached ``stop_after_seconds`` returns, after saying how to continue it."""
+    def _stopped(self, signum: int | None) -> dict:
+        """What a run stopped early returns, after saying how to continue it.
+
+        ``signum``: the signal that stopped it (SIGINT, SIGTERM), or None for ``stop_after_seconds``.
+        """
         spec = getattr(sys.modules.get("__main__"), "__spec__", None)
         module = spec.name if spec is not None and spec.name.startswith("training.") else "training.compare"
-        print(f"stopped after --stop-after-seconds {self.cfg.stop_after_seconds:g}, checkpoint saved; continue with: "
-              f"python -m {module} --run-dir {self.run_dir} --resume", file=sys.stderr, flush=True)
-        return {"stopped": True, "run_dir": str(self.run_dir)}
+        why = (f"stopped by {signal.Signals(signum).name}" if signum is not None
+               else f"stopped after --stop-after-seconds {self.cfg.stop_after_seconds:g}")
+        print(f"{why}, checkpoint saved; continue with: python -m {module} --run-dir {self.run_dir} --resume",
+              file=sys.stderr, flush=True)
+        return {"stopped": True, "run_dir": str(self.run_dir), "signal": signum}
 
     def _run_sharding(self):
         """Shard every TrainState leaf along its leading (run) axis over all devices."""
@@ -224,7 +267,8 @@ class Program:
         return other
 
     # ------------------------------------------------------------------ folder
-    def _open_folder(self) -> Path:
+    def _folder(self) -> Path:
+        """The run folder, checked (an existing one only with --resume) but not yet made."""
         cfg = self.cfg
         if cfg.run_dir is None:
             stamp = time.strftime("%Y%m%d-%H%M%S")
@@ -234,17 +278,19 @@ class Program:
         if cfg.resume:
             if not (run_dir / "config.json").exists():
                 raise FileNotFoundError(f"--resume: {run_dir} holds no config.json; start it without --resume.")
-            return run_dir
-        if run_dir.exists() and any(run_dir.iterdir()):
+        elif run_dir.exists() and any(run_dir.iterdir()):
             raise FileExistsError(
                 f"run folder {run_dir} already exists; pass --resume to continue it or choose another --run-dir."
             )
-        run_dir.mkdir(parents=True, exist_ok=True)
-        record = _to_jsonable(cfg) | {"algo": "+".join(cfg.variants), "arena_sha256": self.env.arena.sha256,
-                                      "mjflock": mjflock.__version__, "jax": jax.__version__,
-                                      "device": jax.devices()[0].device_kind}
-        (run_dir / "config.json").write_text(json.dumps(record, indent=2))
         return run_dir
+
+    def _make_folder(self, run_dir: Path) -> None:
+        """A new run folder with its config.json."""
+        run_dir.mkdir(parents=True, exist_ok=True)
+        record = _to_jsonable(self.cfg) | {"algo": "+".join(self.cfg.variants), "arena_sha256": self.env.arena.sha256,
+                                           "mjflock": mjflock.__version__, "jax": jax.__version__,
+                                           "device": jax.devices()[0].device_kind}
+        (run_dir / "config.json").write_text(json.dumps(record, indent=2))
 
     def _demos(self):
         if not self.needs_demos:
@@ -280,14 +326,22 @@ class Program:
         from training.variants import VARIANTS
 
         cfg, p = self.cfg, self.cfg.protocol
-        self.run_dir = self._open_folder()
         t_start = time.time()
-        demos = self._demos()
+        self.run_dir = self._folder()
+        demos = self._demos()  # before the folder is made: a run refused here leaves no folder behind
+        if not cfg.resume:
+            self._make_folder(self.run_dir)
         ckpt_path = self.run_dir / "checkpoints" / "state.npz"
         keys = jax.vmap(jax.random.PRNGKey)(jnp.array([s for _, s in self.runs]))
         ts = self.programs.init(keys, self.switches)
         host = {"phase": "pretrain", "done_points": [], "metrics_lines": 0, "evals": []}
-        if cfg.resume:
+        if cfg.resume and not ckpt_path.exists():
+            # Stopped before its first checkpoint: nothing to continue from, and nothing lost by starting over
+            # (the rows it wrote are the ones it writes again).
+            print(f"--resume: {self.run_dir} has no checkpoint yet; starting the run from its beginning with its "
+                  "config.json", file=sys.stderr)
+            (self.run_dir / "metrics.jsonl").write_text("")
+        elif cfg.resume:
             ts, host = checkpoint.load(ckpt_path, ts)
             if self.sharding is not None:
                 ts = jax.device_put(ts, self.sharding)
@@ -311,6 +365,8 @@ class Program:
             return {"wall_s": round(now, 2), "run_s": round(run_s_before + now, 2)}
 
         def out_of_time():
+            if signals.received is not None:
+                return True
             return cfg.stop_after_seconds is not None and time.time() - t_start > cfg.stop_after_seconds
 
         def evaluate(point_name, mask=None):
@@ -320,66 +376,67 @@ class Program:
             self._write_rows(rows)
             host["evals"].extend(rows)
 
-        if host["phase"] == "pretrain":
-            if self.any_pretrain:
-                done = int(jax.device_get(ts.pretrain_steps).max())
-                # ``initial``: a resumed run's bar starts where it stopped, and its rate counts this command only.
-                bar = tqdm.tqdm(total=p.pretrain_steps, initial=done, desc="pretrain", unit="upd", file=sys.stderr)
-                while done < p.pretrain_steps:
-                    n = min(p.chunk_pretrain, p.pretrain_steps - done)
-                    ts, met = self.programs.pretrain(ts, demos, n)
-                    done += n
-                    bar.update(n)
-                    self._write_rows(self._rows("train", ts, met, {"phase": "pretrain"} | wall()))
+        with _Signals() as signals:  # Ctrl-C or SIGTERM: stop at the next chunk boundary, with a checkpoint
+            if host["phase"] == "pretrain":
+                if self.any_pretrain:
+                    done = int(jax.device_get(ts.pretrain_steps).max())
+                    # ``initial``: a resumed run's bar starts where it stopped, and its rate counts this command only.
+                    bar = tqdm.tqdm(total=p.pretrain_steps, initial=done, desc="pretrain", unit="upd", file=sys.stderr)
+                    while done < p.pretrain_steps:
+                        n = min(p.chunk_pretrain, p.pretrain_steps - done)
+                        ts, met = self.programs.pretrain(ts, demos, n)
+                        done += n
+                        bar.update(n)
+                        self._write_rows(self._rows("train", ts, met, {"phase": "pretrain"} | wall()))
+                        if time.time() - last_ckpt > p.checkpoint_seconds:
+                            save()
+                        if out_of_time():
+                            save()
+                            bar.close()
+                            return self._stopped(signals.received)
+                    bar.close()
+                    evaluate("pretrain", [VARIANTS[v].pretrain > 0 for v, _ in self.runs])
+                host["phase"] = "online"
+                save()
+
+            if host["phase"] == "online":
+                online_demos = demos if self.any_online_demo else None
+                episodes = np.asarray(jax.device_get(ts.episodes))
+                bar = tqdm.tqdm(total=p.episodes * len(self.runs), initial=int(np.minimum(episodes, p.episodes).sum()),
+                                desc="online", unit="ep", file=sys.stderr)
+                while episodes.min() < p.episodes:
+                    ts, met = self.programs.online(ts, online_demos, p.chunk_online, p.episodes)
+                    new = np.asarray(jax.device_get(ts.episodes))
+                    bar.update(int(np.minimum(new, p.episodes).sum() - np.minimum(episodes, p.episodes).sum()))
+                    # Runs that had already finished idle through the others' last chunks: they get no row.
+                    # A run that ended no episode in the chunk has no episode statistics (null, not 0).
+                    count = np.asarray(jax.device_get(met["episodes_done"]))
+                    done = np.where(count > 0, count, np.nan)
+                    charts = {"charts/success_rate": np.asarray(met["success"]) / done,
+                              "charts/episode_return": np.asarray(met["return"]) / done,
+                              "charts/episode_length": np.asarray(met["length"]) / done}
+                    losses = {k: v for k, v in met.items() if k.startswith("loss/")}
+                    self._write_rows(self._rows("train", ts, charts | losses, {"phase": "online"} | wall(),
+                                                episodes < p.episodes))
+                    episodes = new
+                    for point in p.eval_points:
+                        if point == p.episodes:
+                            continue
+                        crossed = [bool(e >= point) and f"{point}:{i}" not in host["done_points"]
+                                   for i, e in enumerate(episodes)]
+                        if any(crossed):
+                            evaluate(f"episodes_{point}", crossed)
+                            host["done_points"] += [f"{point}:{i}" for i, c in enumerate(crossed) if c]
                     if time.time() - last_ckpt > p.checkpoint_seconds:
                         save()
-                    if out_of_time():
+                    if out_of_time() and episodes.min() < p.episodes:
                         save()
                         bar.close()
-                        return self._stopped()
+                        return self._stopped(signals.received)
                 bar.close()
-                evaluate("pretrain", [VARIANTS[v].pretrain > 0 for v, _ in self.runs])
-            host["phase"] = "online"
-            save()
-
-        if host["phase"] == "online":
-            online_demos = demos if self.any_online_demo else None
-            episodes = np.asarray(jax.device_get(ts.episodes))
-            bar = tqdm.tqdm(total=p.episodes * len(self.runs), initial=int(np.minimum(episodes, p.episodes).sum()),
-                            desc="online", unit="ep", file=sys.stderr)
-            while episodes.min() < p.episodes:
-                ts, met = self.programs.online(ts, online_demos, p.chunk_online, p.episodes)
-                new = np.asarray(jax.device_get(ts.episodes))
-                bar.update(int(np.minimum(new, p.episodes).sum() - np.minimum(episodes, p.episodes).sum()))
-                # Runs that had already finished idle through the others' last chunks: they get no row.
-                # A run that ended no episode in the chunk has no episode statistics (null, not 0).
-                count = np.asarray(jax.device_get(met["episodes_done"]))
-                done = np.where(count > 0, count, np.nan)
-                charts = {"charts/success_rate": np.asarray(met["success"]) / done,
-                          "charts/episode_return": np.asarray(met["return"]) / done,
-                          "charts/episode_length": np.asarray(met["length"]) / done}
-                losses = {k: v for k, v in met.items() if k.startswith("loss/")}
-                self._write_rows(self._rows("train", ts, charts | losses, {"phase": "online"} | wall(),
-                                            episodes < p.episodes))
-                episodes = new
-                for point in p.eval_points:
-                    if point == p.episodes:
-                        continue
-                    crossed = [bool(e >= point) and f"{point}:{i}" not in host["done_points"]
-                               for i, e in enumerate(episodes)]
-                    if any(crossed):
-                        evaluate(f"episodes_{point}", crossed)
-                        host["done_points"] += [f"{point}:{i}" for i, c in enumerate(crossed) if c]
-                if time.time() - last_ckpt > p.checkpoint_seconds:
-                    save()
-                if out_of_time() and episodes.min() < p.episodes:
-                    save()
-                    bar.close()
-                    return self._stopped()
-            bar.close()
-            evaluate("final")
-            host["phase"] = "done"
-            save()
+                evaluate("final")
+                host["phase"] = "done"
+                save()
 
         results = self.summarize(host["evals"])
         self._record(ts)
@@ -437,8 +494,12 @@ class Program:
             out.append(entry)
         lines = [f"| algorithm | point | seeds | {' | '.join(METRICS)} |", "|" + " --- |" * (3 + len(METRICS))]
         for e in out:
-            cells = [f"{e[m]['mean']:.3f} [{e[m]['ci95'][0]:.3f}, {e[m]['ci95'][1]:.3f}]" for m in METRICS]
+            if len(e["seeds"]) == 1:  # one seed has no interval to show
+                cells = [f"{e[m]['mean']:.3f}" for m in METRICS]
+            else:
+                cells = [f"{e[m]['mean']:.3f} [{e[m]['ci95'][0]:.3f}, {e[m]['ci95'][1]:.3f}]" for m in METRICS]
             lines.append(f"| {e['algo']} | {e['point']} | {len(e['seeds'])} | {' | '.join(cells)} |")
+        lines.append("\nEach cell: the mean over seeds [its 95% bootstrap interval]; one seed, its number alone.")
         text = "\n".join(lines)
         (self.run_dir / "eval.json").write_text(json.dumps({"evaluations": evals, "table": out}, indent=2))
         (self.run_dir / "results.md").write_text(text + "\n")
