@@ -35,7 +35,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import tyro  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.ticker import FuncFormatter, SymmetricalLogLocator  # noqa: E402
+from matplotlib.ticker import FixedLocator, FuncFormatter  # noqa: E402
 from scipy import stats  # noqa: E402
 
 SCALES = {"eval/success_rate": "fifth-root", "eval/return": "symlog", "charts/success_rate": "fifth-root",
@@ -53,14 +53,23 @@ class NoRowsYet(RunError):
     """Run folders that hold no rows of the asked kind yet (or no metrics.jsonl): nothing wrong, nothing to plot."""
 
 
+SYMLOG_TICKS = sorted({0.0, -0.2, 0.2, -0.5, 0.5} | {sign * m * 10.0 ** k for sign in (-1, 1) for m in (1, 2, 5)
+                                                     for k in range(7)})
+"""The symlog axis' ticks (linear within +-1): round numbers that stay apart on it; matplotlib draws those in view."""
+
+DEFAULT_METRICS = {"eval": ("eval/success_rate", "eval/return"),
+                   "train": ("charts/success_rate", "charts/episode_return")}
+"""What ``--metrics`` plots when not given, by ``--kind``."""
+
+
 @dataclasses.dataclass(frozen=True)
 class Args:
     runs: Annotated[tuple[Path, ...], tyro.conf.Positional]
     """Run folders (each with metrics.jsonl); curves are grouped by algorithm across all of them."""
     out: Path = Path("learning_curves.png")
     """PNG file to write."""
-    metrics: tuple[str, ...] = ("eval/success_rate", "eval/return")
-    """Metrics to plot, one panel each."""
+    metrics: tuple[str, ...] | None = None
+    """Metrics to plot, one panel each (default: success rate and return, eval/... or charts/... by --kind)."""
     kind: Literal["eval", "train"] = "eval"
     """Which rows: evaluations, or the training rows of the online phase (then give charts/... metrics)."""
     bins: int | None = None
@@ -188,8 +197,9 @@ def plot(rows: list[dict], metrics=("eval/success_rate", "eval/return"), title: 
             _fifth_root(ax)
         elif scale == "symlog":
             ax.set_yscale("symlog", linthresh=1.0)
-            # Decades alone leave a return between -3 and 0 with one labelled tick: 1, 2 and 5 of each.
-            ax.yaxis.set_major_locator(SymmetricalLogLocator(linthresh=1.0, base=10, subs=(1.0, 2.0, 5.0)))
+            # Decades alone leave a return between -3 and 0 with one labelled tick, and the linear part
+            # (-1, 1) with none: 1, 2 and 5 of every decade, and 0, 0.2 and 0.5 on either side of 0.
+            ax.yaxis.set_major_locator(FixedLocator(SYMLOG_TICKS))
             ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
         ax.set_xlabel("training episodes")
         ax.set_ylabel(metric + ("" if scale == "linear" else f" ({scale} axis)"))
@@ -206,7 +216,8 @@ def main(args: Args) -> Path:
     """Write the figure for ``args`` and return its path."""
     if not args.runs:
         raise RunError("give at least one run folder: python -m viz.plots runs/A [runs/B ...] --out fig.png.")
-    fig = plot(load_runs(args.runs, args.kind), args.metrics, args.title, args.bins)
+    metrics = args.metrics or DEFAULT_METRICS[args.kind]
+    fig = plot(load_runs(args.runs, args.kind), metrics, args.title, args.bins)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out, dpi=args.dpi)
     plt.close(fig)
@@ -216,6 +227,6 @@ def main(args: Args) -> Path:
 
 if __name__ == "__main__":
     try:
-        main(tyro.cli(Args))
+        main(tyro.cli(Args, prog=f"python -m {__spec__.name}" if __spec__ else None))
     except RunError as e:
         raise SystemExit(f"error: {e}") from None

@@ -1,7 +1,7 @@
 """Write episodes to a rerun ``.rrd`` file from the APF demonstrator, a demonstration dataset or a trained run.
 
     python -m viz.replay --source apf --setting standard --episodes 3 --arena flocking --out x.rrd
-    python -m viz.replay --source demos --path data/demos/flocking-standard-3000-s0.npz --episodes 0 1 2
+    python -m viz.replay --source demos --path data/demos/flocking-standard-3000-s0-<sha>.npz --episodes 0 1 2
     python -m viz.replay --source run --path runs/<run_dir> [--seed 0]
 
 and prints the command that opens the file (``rerun x.rrd``). What each source shows:
@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import zipfile
 from pathlib import Path
 from typing import Literal
 
@@ -98,6 +99,9 @@ def replay_run(args: Args) -> Path:
 
 def _file_arena(path: Path) -> str:
     """The arena a demonstration file was made on (its metadata's path if that file exists, else its name)."""
+    if not zipfile.is_zipfile(path):
+        raise ReplayError(f"{path} is not a demonstration file (not an .npz archive, or a truncated one); give --path "
+                          "a file made by python -m training.demos.")
     try:
         with np.load(path, allow_pickle=False) as f:
             arena = json.loads(str(f["metadata"][()]))["arena"]
@@ -153,6 +157,6 @@ def main(args: Args) -> Path:
 
 if __name__ == "__main__":
     try:
-        main(tyro.cli(Args))
-    except (ReplayError, ValueError, mjflock.ArenaError) as e:
+        main(tyro.cli(Args, prog=f"python -m {__spec__.name}" if __spec__ else None))
+    except (ReplayError, ValueError, FileNotFoundError, mjflock.ArenaError) as e:
         raise SystemExit(f"error: {e}") from None

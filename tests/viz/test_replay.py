@@ -1,6 +1,7 @@
 """The replay CLI: a demonstration file shown in its arena, the APF source, and refused arguments."""
 
 import dataclasses
+import subprocess
 import sys
 import types
 
@@ -74,6 +75,19 @@ def test_bad_arguments_are_refused_before_any_work(tmp_path):
         replay.main(replay.Args(source="demos", path=tmp_path / "missing.npz"))
     with pytest.raises(ValueError, match="unknown APF setting"):
         replay.main(replay.Args(source="apf", setting="best"))
+    notes = tmp_path / "notes.json"
+    notes.write_text('{"a": 1}')
+    with pytest.raises(replay.ReplayError, match=r"notes.json is not a demonstration file \(not an \.npz archive"):
+        replay.main(replay.Args(source="demos", path=notes))
+
+
+def test_cli_names_a_missing_run_folder_in_one_line(tmp_path):
+    p = subprocess.run([sys.executable, "-m", "viz.replay", "--source", "run", "--path", str(tmp_path / "nope")],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 1 and "Traceback" not in p.stderr
+    assert p.stderr.strip().splitlines()[-1] == f"error: {tmp_path / 'nope'} is not a run folder (no config.json); " \
+                                               "pass the folder training wrote."
+    assert "warp" not in p.stdout + p.stderr  # mjflock's import keeps MJX's lines about its absent warp backend out
 
 
 @pytest.mark.slow
