@@ -8,11 +8,36 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
+import re
+import sys
 from collections.abc import Callable
 
-from mjflock.arena import ASSETS, Arena, ArenaError, load_arena
-from mjflock.env import FlockEnv, Params, State, Step
+
+def _import_mjx_quietly() -> None:
+    """Import ``mujoco.mjx`` without the two "Failed to import warp: No module named 'warp'" lines it prints.
+
+    MJX prints them on stdout whenever its optional warp-lang backend is not installed; mjflock runs
+    MJX's JAX implementation, which needs no warp (SPEC 3), so they only cluttered every command's
+    output. Any other line the import prints (a broken warp install, say) is passed on.
+    """
+    if "mujoco.mjx" in sys.modules:
+        return
+    captured = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(captured):
+            import mujoco.mjx  # noqa: F401
+    finally:
+        sys.stdout.write("".join(line for line in captured.getvalue().splitlines(True)
+                                 if not re.fullmatch(r"Failed to import (mujoco_)?warp: No module named 'warp'\n?", line)))
+
+
+_import_mjx_quietly()
+
+from mjflock.arena import ASSETS, Arena, ArenaError, load_arena  # noqa: E402
+from mjflock.env import FlockEnv, Params, State, Step  # noqa: E402
 
 __version__ = "0.1.0"
 __all__ = ["ASSETS", "Arena", "ArenaError", "FlockEnv", "Params", "State", "Step", "load_arena", "make",
