@@ -80,7 +80,16 @@ def test_online_chunk_statistics_add_up(env):
     assert ended > 0  # random forces end some of 8 envs' episodes in 40 steps (collisions)
     assert float(met["episodes_done"]) == ended
     assert 0 <= float(met["success"]) <= ended
-    assert ended <= float(met["length"]) <= 40 * 8
+    # The 320 transitions the chunk stored (the buffer started empty and does not wrap) account for every
+    # step: those of the ended episodes, plus the ones the unfinished episodes have taken so far.
+    stored = jax.device_get(after.buffer.data)
+    assert int(after.buffer.size) == 40 * 8 and not np.any(np.asarray(ts.env_state.t))
+    assert int((stored.terminated | stored.truncated)[:320].sum()) == ended
+    assert float(met["length"]) == 40 * 8 - int(after.env_state.t.sum())
+    # Returns: each episode's is its agents' mean summed reward, so the ended episodes' returns are every
+    # stored reward's agent mean, less what the unfinished episodes have gathered so far.
+    unfinished = float(np.asarray(after.env_state.ep_return).mean(-1).sum())
+    np.testing.assert_allclose(float(met["return"]), stored.reward[:320].mean(-1).sum() - unfinished, rtol=1e-4, atol=1e-3)
     # Learning starts at iteration 13 (8 envs, 100 transitions): the losses average those 28 updates.
     assert int(after.nets.updates) == 28
     assert all(bool(jnp.isfinite(met[k])) and float(met[k]) != 0.0 for k in ("loss/critic", "loss/td", "loss/actor"))
@@ -114,3 +123,71 @@ def test_the_l2_term_only_where_the_phase_has_one(env):
     assert float(m_l2[1]) == float(m[1])  # loss/td
     for a, b, p in zip(jax.tree.leaves(g_l2), jax.tree.leaves(g), jax.tree.leaves(theta), strict=True):
         np.testing.assert_allclose(a - b, 0.3 * p / norm, rtol=1e-4, atol=1e-6)
+
+
+def test_the_update_bootstraps_at_truncation_and_not_at_termination(env):
+    """Through the learner's own losses: a truncated sample's TD target keeps gamma * Q'(o', pi'(o')), a terminated
+    one's drops it (losses.td_target is tested alone in test_losses; this checks how the update wires it)."""
+    cfg = LearnerConfig(hidden=(8,), buffer_size=64, batch_size=16)
+    learner = Learner(env, cfg)
+    ts = jax.jit(learner.init)(jax.random.PRNGKey(0), VARIANTS["maddpg"])
+    k = jax.random.PRNGKey(4)
+    rows = jax.tree.map(lambda x: jax.random.uniform(k, (16,) + x.shape).astype(x.dtype), learner.example)
+    batch, _ = learner.sample(rb.add(ts.buffer, rows), None, jax.random.PRNGKey(5))
+    first = lambda tree: jax.tree.map(lambda x: x[0], tree)  # noqa: E731  (agent 0)
+    nets, w = ts.nets, Learner.weights(VARIANTS["maddpg"], "online")
+
+    @jax.jit
+    def td(terminated, truncated):
+        b = first(batch).replace(terminated=jnp.full(16, terminated), truncated=jnp.full(16, truncated))
+        return learner._agent_losses(0, first(nets.actor), first(nets.critic), b, None, nets.target_actor,
+                                     first(nets.target_critic), w)[2][1]  # loss/td
+
+    # By hand: the TD loss of agent 0's critic against r + gamma * (1 - terminated) * Q'.
+    b = first(batch)
+    q = learner._q(first(nets.critic), b.obs, b.action)
+    q_next = learner._q(first(nets.target_critic), b.next_obs, learner._act_scaled(nets.target_actor, b.next_obs))
+    for terminated, keep in ((False, 1.0), (True, 0.0)):
+        want = float(jnp.mean((q - (b.reward[:, 0] + cfg.gamma * keep * q_next)) ** 2))
+        for truncated in (False, True):
+            assert float(td(terminated, truncated)) == pytest.approx(want, rel=1e-5)
+    assert float(td(False, True)) != pytest.approx(float(td(True, False)), rel=1e-3)  # the two cases differ here
+
+
+def test_marlwd_filters_its_demonstrations_and_pools_them_into_the_td_loss(env):
+    """MARLwD's online update on hand-computed numbers: the BC term clones only the demonstrations the critic prefers
+    to the policy's action (the Q-filter), and the TD loss is the mean over online and demonstration samples."""
+    cfg = LearnerConfig(hidden=(16, 16), buffer_size=64, batch_size=16, demo_batch=8)
+    learner = Learner(env, cfg)
+    ts = jax.jit(learner.init)(jax.random.PRNGKey(0), VARIANTS["marlwd"])
+    rows = jax.tree.map(lambda x: jax.random.uniform(jax.random.PRNGKey(1), (40,) + x.shape).astype(x.dtype),
+                        learner.example)
+    filled = rb.add(ts.buffer, rows)
+    batch, bc = learner.sample(filled, filled, jax.random.PRNGKey(2))
+    first = lambda tree: jax.tree.map(lambda x: x[0], tree)  # noqa: E731  (agent 0)
+    nets, w = ts.nets, Learner.weights(VARIANTS["marlwd"], "online")
+    assert (float(w.qfilter), float(w.demo), float(w.bc), w.l2) == (1.0, 1.0, 1.0, None)
+    b, d, actor, critic = first(batch), first(bc), first(nets.actor), first(nets.critic)
+    _, _, met = jax.jit(learner._agent_losses, static_argnums=0)(0, actor, critic, b, d, nets.target_actor,
+                                                                 first(nets.target_critic), w)
+
+    def y(s):
+        q_next = learner._q(first(nets.target_critic), s.next_obs, learner._act_scaled(nets.target_actor, s.next_obs))
+        return s.reward[:, 0] + cfg.gamma * (1.0 - s.terminated) * q_next
+
+    se = jnp.sum((learner._q(critic, b.obs, b.action) - y(b)) ** 2)
+    se_demo = jnp.sum((learner._q(critic, d.obs, d.action) - y(d)) ** 2)
+    assert float(met[0]) == pytest.approx(float((se + se_demo) / (16 + 8)), rel=1e-5)  # loss/critic: 24 samples pooled
+    a_demo = learner.actor.apply(actor, d.obs[:, 0])
+    prefers = learner._q(critic, d.obs, d.action) > learner._q(critic, d.obs, d.action.at[:, 0].set(a_demo))
+    assert 0 < int(prefers.sum()) < 8  # the filter keeps some demonstrations and drops others
+    assert float(met[5]) == pytest.approx(float(prefers.mean()))  # loss/qfilter_kept
+    want_bc = jnp.mean(prefers * jnp.sum((a_demo - d.action[:, 0]) ** 2, axis=-1))
+    assert float(met[4]) == pytest.approx(float(want_bc), rel=1e-5)  # loss/bc
+
+
+def test_exploration_noise_decays_linearly_in_episodes():
+    cfg = LearnerConfig(noise_start=0.3, noise_end=0.05)
+    learner = Learner.__new__(Learner)  # noise_std reads only the config
+    learner.cfg = cfg
+    assert [float(learner.noise_std(e, 1000)) for e in (0, 250, 1000, 5000)] == pytest.approx([0.3, 0.2375, 0.05, 0.05])

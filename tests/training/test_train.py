@@ -80,8 +80,7 @@ def test_resume_at_every_chunk_equals_uninterrupted_run(program, uninterrupted, 
         out = program.with_changes(run_dir=str(run_dir), resume=True, stop_after_seconds=1e-9).run()
         calls += 1
     assert calls >= 4  # stopped inside pretraining and inside the online phase
-    strip = lambda es: [{k: v for k, v in e.items()} for e in es]  # noqa: E731
-    assert strip(out["entries"]) == strip(full["entries"])
+    assert out["entries"] == full["entries"]
     # Train rows time the command (wall_s, from 0 in each) and the run over its commands (run_s, growing).
     rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
     train = [r for r in rows if r["kind"] == "train"]
@@ -255,7 +254,7 @@ def test_cli_help_documents_options():
         assert flag in p.stdout
 
 
-def test_load_policy_and_replay_a_trained_run(uninterrupted, tmp_path):
+def test_load_policy_and_replay_a_trained_run(program, uninterrupted, tmp_path):
     from training.policy import load_policy
     from viz import replay
 
@@ -267,6 +266,15 @@ def test_load_policy_and_replay_a_trained_run(uninterrupted, tmp_path):
     assert a.shape == (env.num_agents, 2) and np.all(np.abs(a) <= 1) and hasattr(pwd, "lower")  # jitted
     np.testing.assert_array_equal(a, np.asarray(pwd(obs)))
     assert not np.allclose(a, np.asarray(maddpg(obs)))
+    # The actor is the run's trained one: the whole checkpoint read back (checkpoint.load, as --resume reads it)
+    # gives the same actions through the learner, and a fresh run's actors do not.
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.array([s for _, s in program.runs]))
+    fresh = program.programs.init(keys, program.switches)
+    saved, _ = checkpoint.load(run_dir / "checkpoints" / "state.npz", fresh)
+    r = program.runs.index(("pwd", 0))
+    trained, untrained = (jax.tree.map(lambda x: x[r], ts.nets.actor) for ts in (saved, fresh))
+    np.testing.assert_allclose(a, np.asarray(program.learner.act(trained, obs)), rtol=1e-6, atol=1e-6)
+    assert not np.allclose(a, np.asarray(program.learner.act(untrained, obs)))
     with pytest.raises(ValueError, match="not variant"):
         load_policy(run_dir, seed=7)
     out = replay.main(replay.Args(source="run", path=run_dir, episodes=(1,), out=tmp_path / "run.rrd"))
@@ -286,3 +294,21 @@ def test_resume_says_which_flags_its_config_overrides(tmp_path, capsys):
     assert "ignoring --num-seeds, --preset" in capsys.readouterr().err
     parse(("pwd",), ["--resume", "--run-dir", str(run_dir)])
     assert "ignoring" not in capsys.readouterr().err
+
+
+def test_a_chunk_without_ended_episodes_has_no_episode_statistics(program, tmp_path):
+    from training.core.runner import episode_charts
+
+    met = {"episodes_done": np.array([0.0, 4.0]), "success": np.array([0.0, 3.0]), "return": np.array([0.0, -2.0]),
+           "length": np.array([0.0, 180.0])}
+    charts = episode_charts(met)
+    np.testing.assert_allclose([charts[k][1] for k in sorted(charts)], [45.0, -0.5, 0.75])  # length, return, success
+    assert all(np.isnan(charts[k][0]) for k in charts)
+    # Written as null, not 0 (the rows' writer, on a two-run program's rows).
+    two = program.with_changes(run_dir=str(tmp_path / "rows"))
+    two.runs = two.runs[:2]
+    ts = type("TS", (), {"episodes": np.zeros(2, int), "env_steps": np.zeros(2, int), "pretrain_steps": np.zeros(2, int),
+                         "nets": type("N", (), {"updates": np.zeros(2, int)})})
+    rows = two._rows("train", ts, charts, {"phase": "online"})
+    assert [r["charts/success_rate"] for r in rows] == [None, 0.75]
+    assert json.loads(json.dumps(rows[0]))["charts/episode_length"] is None

@@ -166,6 +166,18 @@ def _number(value) -> float | None:
     return value if np.isfinite(value) else None
 
 
+def episode_charts(met: dict) -> dict:
+    """An online chunk's episode statistics per run: the means over the episodes it ended.
+
+    A run that ended no episode in the chunk has none: NaN, written as null in metrics.jsonl, not 0.
+    """
+    count = np.asarray(jax.device_get(met["episodes_done"]), dtype=np.float64)
+    done = np.where(count > 0, count, np.nan)
+    return {"charts/success_rate": np.asarray(met["success"]) / done,
+            "charts/episode_return": np.asarray(met["return"]) / done,
+            "charts/episode_length": np.asarray(met["length"]) / done}
+
+
 def bootstrap_ci(values, num: int = 10_000, seed: int = 0) -> tuple[float, float]:
     """95% percentile bootstrap interval of the mean over seeds (one value: the value itself)."""
     v = np.asarray(values, np.float64)
@@ -409,14 +421,8 @@ class Program:
                     new = np.asarray(jax.device_get(ts.episodes))
                     bar.update(int(np.minimum(new, p.episodes).sum() - np.minimum(episodes, p.episodes).sum()))
                     # Runs that had already finished idle through the others' last chunks: they get no row.
-                    # A run that ended no episode in the chunk has no episode statistics (null, not 0).
-                    count = np.asarray(jax.device_get(met["episodes_done"]))
-                    done = np.where(count > 0, count, np.nan)
-                    charts = {"charts/success_rate": np.asarray(met["success"]) / done,
-                              "charts/episode_return": np.asarray(met["return"]) / done,
-                              "charts/episode_length": np.asarray(met["length"]) / done}
                     losses = {k: v for k, v in met.items() if k.startswith("loss/")}
-                    self._write_rows(self._rows("train", ts, charts | losses, {"phase": "online"} | wall(),
+                    self._write_rows(self._rows("train", ts, episode_charts(met) | losses, {"phase": "online"} | wall(),
                                                 episodes < p.episodes))
                     episodes = new
                     for point in p.eval_points:
