@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from training import apf, demos
+from training.core import evaluate
 
 # The field's geometry is checked on hand-made observations of 3 agents and 7 rays (obs_size 15).
 RAYS = np.deg2rad(np.arange(-90, 91, 30)).astype(np.float32)
@@ -163,11 +164,40 @@ def test_same_key_same_episodes_bit_for_bit(env, episodes):
     np.testing.assert_array_equal(again.episode_success, ep["success"])
 
 
+# Each summarized metric and the per-episode value it is the mean of.
+SUMMARIZED = {"success_rate": "success", "return": "return", "flock_distance": "flock_distance", "length": "length",
+              "force": "force"}
+
+
 def test_summarize_means_over_episodes(episodes):
-    summary = apf.summarize(episodes["standard"])
-    assert set(summary) == {"success_rate", "return", "flock_distance", "length", "force"}
-    assert summary["success_rate"] == pytest.approx(float(np.mean(episodes["standard"]["success"])))
+    ep = episodes["standard"]
+    summary = apf.summarize(ep)
+    assert set(summary) == set(SUMMARIZED) == set(evaluate.METRICS)
+    for metric, per_episode in SUMMARIZED.items():
+        assert summary[metric] == pytest.approx(float(np.mean(ep[per_episode]))), metric
     assert 10 < summary["length"] < 100 and summary["flock_distance"] > 0 and summary["force"] > 0
+    # Numbers whose mean differs from their sum, median, max and min: only the mean gives these.
+    made = {"success": np.array([True, False, False, False]), "collision": np.array([False, True, True, False]),
+            "return": np.array([1.0, 2.0, 3.0, 10.0]), "flock_distance": np.array([0.5, 0.5, 1.0, 4.0]),
+            "length": np.array([10, 20, 30, 100], np.int32), "force": np.array([1.0, 1.0, 2.0, 8.0])}
+    assert apf.summarize(made) == pytest.approx({"success_rate": 0.25, "return": 4.0, "flock_distance": 1.5,
+                                                 "length": 40.0, "force": 3.0})
+
+
+def test_rollout_pads_the_last_chunk_and_trims_the_padding(env):
+    """5 episodes in chunks of 2 (the last one padded) are the 5 episodes of one chunk of 5, in the same order."""
+    policy_fn, policy_params = apf.apf_policy(env, apf.preset("standard"))
+    done = []
+    chunked = apf.rollout_episodes(env, policy_fn, jax.random.PRNGKey(7), 5, policy_params=policy_params,
+                                   trajectories=True, chunk_size=2, progress=done.append)
+    whole = apf.rollout_episodes(env, policy_fn, jax.random.PRNGKey(7), 5, policy_params=policy_params,
+                                 trajectories=True, chunk_size=5)
+    assert done == [2, 2, 1]
+    assert set(chunked) == set(whole) == set(evaluate.EPISODE_METRICS) | set(evaluate.TRAJECTORY_FIELDS)
+    for name, a in whole.items():
+        assert a.shape[0] == 5 and chunked[name].shape == a.shape, name
+        np.testing.assert_allclose(chunked[name], a, rtol=1e-6, atol=1e-6, err_msg=name)
+    assert len(set(whole["length"].tolist())) > 1  # the episodes differ: an order mix-up would show
 
 
 @pytest.mark.slow

@@ -4,6 +4,7 @@ import dataclasses
 import json
 import zipfile
 
+import jax
 import numpy as np
 import pytest
 import tyro
@@ -53,13 +54,20 @@ def test_contents_are_consistent(env, data):
     assert np.all(data.terminated[last][data.episode_success])
     inner = ~ends[:-1]
     np.testing.assert_array_equal(data.next_obs[:-1][inner], data.obs[1:][inner])
-    # Each episode starts where the env's reset with that episode's key starts.
     np.testing.assert_array_equal(data.episode[data.episode_start], np.arange(EPISODES))
     m = data.metadata
     assert m["arena"]["sha256"] == env.arena.sha256 and m["controller"]["setting"] == "standard"
     assert m["num_transitions"] == t and m["success_rate"] == pytest.approx(data.success_rate)
     assert m["params"]["max_steps"] == env.default_params.max_steps
     assert m["controller"]["gains"]["tangent_gain"] == pytest.approx(0.9)
+
+
+def test_each_episode_starts_from_the_reset_of_its_key(env, data):
+    """Episode e starts from env.reset(split(PRNGKey(seed), E)[e]) (the module docstring's convention)."""
+    keys = jax.random.split(jax.random.PRNGKey(0), EPISODES)
+    first = np.asarray(jax.vmap(env.reset)(keys).obs)
+    np.testing.assert_allclose(data.obs[data.episode_start], first, rtol=1e-6, atol=1e-6)
+    assert not np.allclose(first[0], first[1])  # different keys, different starts: an order mix-up would show
 
 
 def test_round_trip_is_exact(env, data, saved):

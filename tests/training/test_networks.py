@@ -4,9 +4,10 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from mjflock.env import action_from_force, force_vector
-from training.core.networks import Actor, Critic, Dense
+from training.core.networks import MLP, Actor, Critic, Dense
 
 
 def test_action_from_force_inverts_force_vector():
@@ -31,9 +32,39 @@ def test_actor_forces_lie_in_the_unit_disk_and_keep_direction_gradients():
     f = actor.apply(params, obs)
     assert f.shape == (256, 2)
     assert float(jnp.linalg.norm(f, axis=-1).max()) <= 1.0 + 1e-6
-    # Outside the disk the output is shrunk, not clipped per component: its direction still moves.
-    g = jax.grad(lambda p: actor.apply(p, obs)[:, 1].sum())(params)
-    assert float(sum(jnp.abs(x).sum() for x in jax.tree.leaves(g))) > 0
+    # The network's raw output y: kept inside the unit disk, shrunk to y / |y| outside it.
+    raw = MLP((8, 8), 2).apply({"params": params["params"]["MLP_0"]}, obs)
+    length = jnp.linalg.norm(raw, axis=-1)
+    outside = np.asarray(length > 1.0)
+    assert 20 < outside.sum() < 236, outside.sum()  # both kinds of samples are there
+    np.testing.assert_allclose(f[outside], raw[outside] / length[outside, None], atol=1e-6)
+    np.testing.assert_allclose(f[~outside], raw[~outside], atol=1e-6)
+    # Outside the disk the output is shrunk, not clipped per component or cut off from the gradient: the
+    # gradient of its direction over those samples alone is the raw output's, non-zero, and moves it.
+    far = obs[outside]
+
+    def angle(p):
+        g = actor.apply(p, far)
+        return jnp.arctan2(g[:, 1], g[:, 0]).sum()
+
+    def raw_angle(p):
+        y = MLP((8, 8), 2).apply({"params": p["params"]["MLP_0"]}, far)
+        return jnp.arctan2(y[:, 1], y[:, 0]).sum()
+
+    grad = jax.grad(angle)(params)
+    norm2 = float(sum(jnp.sum(x ** 2) for x in jax.tree.leaves(grad)))
+    assert norm2 > 1e-3
+    for a, b in zip(jax.tree.leaves(grad), jax.tree.leaves(jax.grad(raw_angle)(params)), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4)
+    # There the length stays 1 whatever the weights: the gradient only turns the force.
+    radial = jax.grad(lambda p: jnp.linalg.norm(actor.apply(p, far), axis=-1).sum())(params)
+    assert max(float(jnp.abs(x).max()) for x in jax.tree.leaves(radial)) < 1e-3 * np.sqrt(norm2)
+    # A small step up that gradient turns those forces by about step * |gradient| in all.
+    step = 1e-4 / np.sqrt(norm2)
+    before = actor.apply(params, far)
+    after = actor.apply(jax.tree.map(lambda p, g: p + step * g, params, grad), far)
+    turn = jnp.arctan2(before[:, 0] * after[:, 1] - before[:, 1] * after[:, 0], jnp.sum(before * after, axis=-1))
+    assert float(turn.sum()) == pytest.approx(1e-4 * np.sqrt(norm2), rel=0.05)
 
 
 def test_dense_is_flax_dense_with_its_weight_gradient_in_the_kernels_order():

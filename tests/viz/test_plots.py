@@ -131,13 +131,20 @@ def test_training_rows_binned_per_seed_then_across_seeds(tmp_path):
     assert len(fig.axes[0].lines) == 1
 
 
-def test_cli_default_metrics_follow_the_kind(tmp_path, capsys):
+def test_cli_default_metrics_follow_the_kind(tmp_path, capsys, monkeypatch):
     """With --kind train and no --metrics, the training rows' success rate and return are plotted."""
     rows = [{"kind": "train", "phase": "online", "seed": 0, "episodes": e, "charts/success_rate": s,
              "charts/episode_return": r} for e, s, r in ((10, 0.2, -2.0), (20, 0.5, -1.0), (30, 0.7, 0.5))]
     run = write_run(tmp_path / "pwd", "pwd", rows)
-    out = plots.main(tyro.cli(plots.Args, args=[str(run), "--kind", "train", "--out", str(tmp_path / "t.png")]))
-    assert out.is_file() and png_size(out)[0] > 0
+    figures, plot = [], plots.plot
+    monkeypatch.setattr(plots, "plot", lambda *a, **k: figures.append(plot(*a, **k)) or figures[-1])
+    out = plots.main(tyro.cli(plots.Args, args=[str(run), "--kind", "train", "--out", str(tmp_path / "t.png"),
+                                                "--dpi", "40"]))
+    assert out.is_file() and png_size(out) == (2 * 5 * 40, 4 * 40)  # two panels of 5 x 4 inches
+    (fig,) = figures
+    assert [ax.get_ylabel() for ax in fig.axes] == ["charts/success_rate (fifth-root axis)",
+                                                    "charts/episode_return (symlog axis)"]
+    monkeypatch.undo()
     assert plots.DEFAULT_METRICS["train"] == ("charts/success_rate", "charts/episode_return")
     with pytest.raises(plots.RunError, match="eval/success_rate"):  # what --kind train used to plot by default
         plots.plot(plots.load_runs([run], kind="train"), metrics=plots.DEFAULT_METRICS["eval"])
