@@ -191,3 +191,15 @@ def test_exploration_noise_decays_linearly_in_episodes():
     learner = Learner.__new__(Learner)  # noise_std reads only the config
     learner.cfg = cfg
     assert [float(learner.noise_std(e, 1000)) for e in (0, 250, 1000, 5000)] == pytest.approx([0.3, 0.2375, 0.05, 0.05])
+
+
+def test_with_action_is_a_slice_update_written_as_a_select(env):
+    learner = Learner(env, LearnerConfig(hidden=(8,)))
+    a = jax.random.normal(jax.random.PRNGKey(0), (32, env.num_agents, 2))
+    a_i = jax.random.normal(jax.random.PRNGKey(1), (32, 2))
+    for i in range(env.num_agents):
+        np.testing.assert_array_equal(learner._with_action(a, i, a_i), a.at[:, i].set(a_i))
+        g = jax.grad(lambda x, a, i=i: jnp.sum(jnp.sin(learner._with_action(a, i, x)) * a), (0, 1))(a_i, a)
+        want = jax.grad(lambda x, a, i=i: jnp.sum(jnp.sin(a.at[:, i].set(x)) * a), (0, 1))(a_i, a)
+        for got, exp in zip(g, want, strict=True):
+            np.testing.assert_array_equal(got, exp)

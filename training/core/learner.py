@@ -218,6 +218,14 @@ class Learner:
         """Q_i from actor-scaled joint observations (the critic rescales the other agents' positions)."""
         return self.critic.apply(critic_params, obs * self.critic_ratio, action)
 
+    def _with_action(self, action, i, a_i):
+        """``action`` (M, n, 2) with agent i's replaced by ``a_i`` (M, 2): ``action.at[:, i].set(a_i)`` as a select.
+
+        The same numbers; written as an update of a slice, it cost a GPU iteration a copy of the minibatch's
+        actions and a kernel to write into it (131 kernels against 129, ``benchmarks/gpu_kernels.py``).
+        """
+        return jnp.where((jnp.arange(self.n) == i)[:, None], a_i[:, None], action)
+
     def _scaled(self, batch: rb.Transition) -> rb.Transition:
         """A sampled batch as the networks see it: scaled observations, actions as forces."""
         return batch.replace(obs=batch.obs * self.obs_scale, next_obs=batch.next_obs * self.obs_scale,
@@ -274,7 +282,7 @@ class Learner:
 
         def actor_loss(p):
             a_i = self.actor.apply(p, batch.obs[:, i])
-            q_pi = self._q(critic_i, batch.obs, batch.action.at[:, i].set(a_i))
+            q_pi = self._q(critic_i, batch.obs, self._with_action(batch.action, i, a_i))
             w_rl, w_bc = losses.bc_scale(q_pi, c.alpha_actor, self.beta_form)
             if bc_batch is None:
                 bc_a, keep = a_i, jnp.ones_like(q_pi)
@@ -282,7 +290,7 @@ class Learner:
             else:
                 bc_a = self.actor.apply(p, bc_batch.obs[:, i])
                 q_demo = self._q(critic_i, bc_batch.obs, bc_batch.action)
-                q_bc_pi = self._q(critic_i, bc_batch.obs, bc_batch.action.at[:, i].set(bc_a))
+                q_bc_pi = self._q(critic_i, bc_batch.obs, self._with_action(bc_batch.action, i, bc_a))
                 keep = jnp.where(w.qfilter > 0, losses.q_filter(q_demo, q_bc_pi), 1.0)
                 bc_target = bc_batch.action[:, i]
             # Distance between forces (ours): the actor outputs forces and batches hold them (the
