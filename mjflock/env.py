@@ -202,6 +202,12 @@ class FlockEnv:
         self._qpos_adr = jnp.asarray(a.qpos_adr)
         self._dof_adr = jnp.asarray(a.dof_adr)
         self._ctrl_adr = jnp.asarray(a.ctrl_adr)
+        # Where the agents' motors are all the actuators, a step's controls are its forces in the actuators'
+        # order (a gather) rather than written into a vector of zeros, which on a GPU cost a constant, a copy
+        # and a scatter per step (benchmarks/gpu_kernels.md). Other actuators: the write, as before.
+        flat = np.asarray(a.ctrl_adr).reshape(-1)
+        every = np.array_equal(np.sort(flat), np.arange(self._data0.ctrl.shape[0]))
+        self._ctrl_from = jnp.asarray(np.argsort(flat)) if every else None
         self._gear = jnp.asarray(a.gear, jnp.float32)
         self._mass = jnp.asarray(a.agent_mass, jnp.float32)
         self._radius = jnp.asarray(a.agent_radius, jnp.float32)
@@ -330,7 +336,10 @@ class FlockEnv:
         new_vel = want * jnp.minimum(1.0, params.speed_max / jnp.maximum(speed, 1e-12))
         # Motor force that gives exactly new_vel after one (semi-implicit Euler) MuJoCo step.
         f = self._mass[:, None] * (new_vel - vel) / self._dt**2
-        ctrl = self._data0.ctrl.at[self._ctrl_adr].set(f / self._gear)
+        if self._ctrl_from is None:
+            ctrl = self._data0.ctrl.at[self._ctrl_adr].set(f / self._gear)
+        else:
+            ctrl = (f / self._gear).reshape(-1)[self._ctrl_from]
         data = self._data0.replace(qpos=state.qpos, qvel=state.qvel, ctrl=ctrl)
         data = mjx.step(self._mjx_model, data)
         moved = state.replace(qpos=data.qpos, qvel=data.qvel)

@@ -232,3 +232,30 @@ def test_mass_matrix_sparse_by_default_same_trajectory_as_dense(env, jit_reset, 
 
     assert not solver_calls(env)
     assert solver_calls(dense)  # the check can see them
+
+
+def test_controls_follow_the_actuators_order_and_other_actuators_keep_theirs(env, jit_reset, jit_step, tmp_path):
+    """The step's controls are gathered in the actuators' order: an arena listing its motors in another order,
+    or with an actuator that is no agent's (then the controls are written as before), steps as the shipped one."""
+    xml = (mjflock.ASSETS / "flocking.xml").read_text()
+    motors = re.findall(r"\s*<motor name=\"agent\d_[xy]\"[^>]*/>", xml)
+    assert len(motors) == 6
+    shuffled = tmp_path / "shuffled.xml"
+    shuffled.write_text(xml.replace("".join(motors), "".join(motors[2:] + motors[:2])))  # not its own inverse
+    extra = tmp_path / "extra.xml"
+    spare = '\n    <motor name="spare" site="agent0_rf0" gear="0 0 0 0 0 0" ctrlrange="-1 1"/>'
+    extra.write_text(xml.replace(motors[0], motors[0] + spare))
+    assert env._ctrl_from is not None
+    others = [mjflock.make(p) for p in (shuffled, extra)]
+    assert others[0]._ctrl_from is not None and not np.array_equal(others[0]._ctrl_from, env._ctrl_from)
+    assert others[1]._ctrl_from is None  # seven actuators, six of them the agents'
+    steps = [jax.jit(e.step) for e in others]
+    s = jit_reset(jax.random.PRNGKey(6))
+    states = [s, s]
+    for t in range(5):
+        a = jax.random.uniform(jax.random.PRNGKey(10 + t), (3, 2), minval=-1, maxval=1)
+        s, _ = jit_step(s, a)
+        states = [step(x, a)[0] for step, x in zip(steps, states, strict=True)]
+        for x in states:
+            np.testing.assert_allclose(x.qpos, s.qpos, atol=1e-6)
+    assert float(jnp.abs(s.qvel).sum()) > 0
