@@ -96,17 +96,29 @@ def test_online_chunk_statistics_add_up(env):
     assert float(met["loss/qfilter_kept"]) == 1.0  # no demonstrations: the filter keeps everything
 
 
+def _agent0(tree):
+    """Agent 0's slice of a tree stacked over agents."""
+    return jax.tree.map(lambda x: x[0], tree)
+
+
+def _sampled(env, cfg, variant, rows_key, sample_key, rows=16, demos=False):
+    """A fresh run of ``variant`` whose buffer holds ``rows`` random transitions, and a minibatch drawn from it
+    (and a demonstration one from the same buffer if ``demos``): (learner, nets, batch, demo batch or None)."""
+    learner = Learner(env, cfg)
+    ts = jax.jit(learner.init)(jax.random.PRNGKey(0), VARIANTS[variant])
+    made = jax.tree.map(lambda x: jax.random.uniform(jax.random.PRNGKey(rows_key), (rows,) + x.shape).astype(x.dtype),
+                        learner.example)
+    filled = rb.add(ts.buffer, made)
+    batch, bc = learner.sample(filled, filled if demos else None, jax.random.PRNGKey(sample_key))
+    return learner, ts.nets, batch, bc
+
+
 def test_the_l2_term_only_where_the_phase_has_one(env):
     """With pretraining's weights the critic's loss and gradient are the TD ones plus alpha_critic * ||theta||_2
     and its gradient alpha_critic * theta / ||theta||; the online weights (``l2`` None) add nothing."""
     cfg = LearnerConfig(hidden=(8,), buffer_size=64, batch_size=16, alpha_critic=0.3)
-    learner = Learner(env, cfg)
-    ts = jax.jit(learner.init)(jax.random.PRNGKey(0), VARIANTS["pwd"])
-    k = jax.random.PRNGKey(1)
-    rows = jax.tree.map(lambda x: jax.random.uniform(k, (16,) + x.shape).astype(x.dtype), learner.example)
-    batch, _ = learner.sample(rb.add(ts.buffer, rows), None, jax.random.PRNGKey(2))
-    first = lambda tree: jax.tree.map(lambda x: x[0], tree)  # noqa: E731  (agent 0)
-    nets = ts.nets
+    learner, nets, batch, _ = _sampled(env, cfg, "pwd", 1, 2)
+    first = _agent0
 
     @jax.jit
     def agent0(w):
@@ -129,13 +141,8 @@ def test_the_update_bootstraps_at_truncation_and_not_at_termination(env):
     """Through the learner's own losses: a truncated sample's TD target keeps gamma * Q'(o', pi'(o')), a terminated
     one's drops it (losses.td_target is tested alone in test_losses; this checks how the update wires it)."""
     cfg = LearnerConfig(hidden=(8,), buffer_size=64, batch_size=16)
-    learner = Learner(env, cfg)
-    ts = jax.jit(learner.init)(jax.random.PRNGKey(0), VARIANTS["maddpg"])
-    k = jax.random.PRNGKey(4)
-    rows = jax.tree.map(lambda x: jax.random.uniform(k, (16,) + x.shape).astype(x.dtype), learner.example)
-    batch, _ = learner.sample(rb.add(ts.buffer, rows), None, jax.random.PRNGKey(5))
-    first = lambda tree: jax.tree.map(lambda x: x[0], tree)  # noqa: E731  (agent 0)
-    nets, w = ts.nets, Learner.weights(VARIANTS["maddpg"], "online")
+    learner, nets, batch, _ = _sampled(env, cfg, "maddpg", 4, 5)
+    first, w = _agent0, Learner.weights(VARIANTS["maddpg"], "online")
 
     @jax.jit
     def td(terminated, truncated):
@@ -158,14 +165,8 @@ def test_marlwd_filters_its_demonstrations_and_pools_them_into_the_td_loss(env):
     """MARLwD's online update on hand-computed numbers: the BC term clones only the demonstrations the critic prefers
     to the policy's action (the Q-filter), and the TD loss is the mean over online and demonstration samples."""
     cfg = LearnerConfig(hidden=(16, 16), buffer_size=64, batch_size=16, demo_batch=8)
-    learner = Learner(env, cfg)
-    ts = jax.jit(learner.init)(jax.random.PRNGKey(0), VARIANTS["marlwd"])
-    rows = jax.tree.map(lambda x: jax.random.uniform(jax.random.PRNGKey(1), (40,) + x.shape).astype(x.dtype),
-                        learner.example)
-    filled = rb.add(ts.buffer, rows)
-    batch, bc = learner.sample(filled, filled, jax.random.PRNGKey(2))
-    first = lambda tree: jax.tree.map(lambda x: x[0], tree)  # noqa: E731  (agent 0)
-    nets, w = ts.nets, Learner.weights(VARIANTS["marlwd"], "online")
+    learner, nets, batch, bc = _sampled(env, cfg, "marlwd", 1, 2, rows=40, demos=True)
+    first, w = _agent0, Learner.weights(VARIANTS["marlwd"], "online")
     assert (float(w.qfilter), float(w.demo), float(w.bc), w.l2) == (1.0, 1.0, 1.0, None)
     b, d, actor, critic = first(batch), first(bc), first(nets.actor), first(nets.critic)
     _, _, met = jax.jit(learner._agent_losses, static_argnums=0)(0, actor, critic, b, d, nets.target_actor,
