@@ -376,7 +376,7 @@ class Program:
             now = time.time() - t_start
             return {"wall_s": round(now, 2), "run_s": round(run_s_before + now, 2)}
 
-        def out_of_time():
+        def stop_now():  # a signal came, or --stop-after-seconds has passed
             if signals.received is not None:
                 return True
             return cfg.stop_after_seconds is not None and time.time() - t_start > cfg.stop_after_seconds
@@ -402,7 +402,7 @@ class Program:
                         self._write_rows(self._rows("train", ts, met, {"phase": "pretrain"} | wall()))
                         if time.time() - last_ckpt > p.checkpoint_seconds:
                             save()
-                        if out_of_time():
+                        if stop_now():
                             save()
                             bar.close()
                             return self._stopped(signals.received)
@@ -435,7 +435,7 @@ class Program:
                             host["done_points"] += [f"{point}:{i}" for i, c in enumerate(crossed) if c]
                     if time.time() - last_ckpt > p.checkpoint_seconds:
                         save()
-                    if out_of_time() and episodes.min() < p.episodes:
+                    if stop_now() and episodes.min() < p.episodes:
                         save()
                         bar.close()
                         return self._stopped(signals.received)
