@@ -45,7 +45,8 @@ class NoPlugin(RuntimeError):
     pass
 
 
-def compile_chunk(out: str, runs: int, sample_first: bool, scheduling: str | None, iterations: int) -> None:
+def compile_chunk(out: str, runs: int, sample_first: bool, scheduling: str | None, iterations: int,
+                  dot_merger: bool = True) -> None:
     """Write the optimised HLO of ``runs`` vmapped PwD-MARL runs' online chunk, compiled for the H100 target.
 
     Built as every tree since session 5 builds it (``learner.online_chunk`` vmapped over runs, jitted with
@@ -74,7 +75,11 @@ def compile_chunk(out: str, runs: int, sample_first: bool, scheduling: str | Non
         cfg = dataclasses.replace(cfg, sample_first=True)
     learner = Learner(mjflock.make("flocking"), cfg)
     ts = jax.jit(jax.vmap(learner.init))(jax.vmap(jax.random.PRNGKey)(jnp.arange(runs)), stacked(["pwd"] * runs))
-    options = None if scheduling is None else {"xla_gpu_command_buffer_scheduling_mode": scheduling}
+    # Spelled out rather than training.core.runner.compiler_options, which older trees lack or spell otherwise.
+    options = {} if scheduling is None else {"xla_gpu_command_buffer_scheduling_mode": scheduling}
+    if not dot_merger:  # RunConfig.gpu_dot_merger off
+        options["xla_gpu_dot_merger_threshold_mb"] = 0
+    options = options or None
     chunk = jax.jit(jax.vmap(learner.online_chunk, in_axes=(0, None, None, None)), static_argnums=2, donate_argnums=0,
                     compiler_options=options)
     abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=where), ts)
@@ -98,7 +103,8 @@ def _compiled(tree: Path, args, out: str) -> None:
     """Compile in a subprocess whose imports come from ``tree`` (this file's ``--compile-only``)."""
     cmd = [sys.executable, str(Path(__file__).resolve()), "--compile-only", out, "--runs", str(args.runs),
            "--iterations", str(args.iterations)] + (["--sample-first"] if args.sample_first else []) + \
-          (["--scheduling", args.scheduling] if args.scheduling else [])
+          (["--scheduling", args.scheduling] if args.scheduling else []) + \
+          (["--no-dot-merger"] if args.no_dot_merger else [])
     env = dict(os.environ, PYTHONPATH=f"{tree}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
     p = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True)
     if p.returncode != 0:
@@ -113,6 +119,7 @@ def main(argv=None) -> list[dict]:
     ap.add_argument("--sample-first", action="store_true", help="LearnerConfig.sample_first (today's tree only "
                                                                 "knows it, and trees since session 9)")
     ap.add_argument("--scheduling", default=None, help="xla_gpu_command_buffer_scheduling_mode (e.g. CONCURRENT)")
+    ap.add_argument("--no-dot-merger", action="store_true", help="XLA's dot merger off (RunConfig.gpu_dot_merger)")
     ap.add_argument("--baseline", action="append", default=[], help="repeat: an older checkout to count beside")
     ap.add_argument("--hlo-out", default=None, help="also keep this tree's optimised HLO text here")
     ap.add_argument("--out", default=None, help="write the rows as JSON here (a .md of the table beside it)")
@@ -122,7 +129,8 @@ def main(argv=None) -> list[dict]:
         raise SystemExit("error: --runs and --iterations must be at least 1.")
     if args.compile_only:
         try:
-            compile_chunk(args.compile_only, args.runs, args.sample_first, args.scheduling, args.iterations)
+            compile_chunk(args.compile_only, args.runs, args.sample_first, args.scheduling, args.iterations,
+                          not args.no_dot_merger)
         except NoPlugin as e:
             raise SystemExit(f"error: {e}") from None
         return []
@@ -145,7 +153,7 @@ def main(argv=None) -> list[dict]:
                   flush=True)
     options = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in
                        (("runs", args.runs), ("scheduling", args.scheduling)) if v) + \
-        (" --sample-first" if args.sample_first else "")
+        (" --sample-first" if args.sample_first else "") + (" --no-dot-merger" if args.no_dot_merger else "")
     header = (f"target: {TARGET.name} (NVIDIA H100 80GB HBM3), compiled on the CPU; {time.strftime('%Y-%m-%d')}\n"
               f"command: python benchmarks/gpu_kernels.py {' '.join(sys.argv[1:] if argv is None else argv)}")
     parts = sorted({p for r in rows for p in r["by part"]})

@@ -4,7 +4,7 @@
 # idle for 30 s is given back, and everything on it with it).
 #
 #   bash benchmarks/gpu_session.sh first     # ~9 min: what #4 needs most, in one call: the iteration under
-#                                            #   each option (--only-flags), then 140 s of a paper-preset run
+#                                            #   each option (--only-flags), then 120 s of a paper-preset run
 #                                            #   and throughput at 1, 10 and 60 runs, both with the fastest of them
 #   bash benchmarks/gpu_session.sh measure   # ~8 min: iteration latency (CONCURRENT, sample_first, the
 #                                            #   baseline archive) and throughput at 1, 10 and 60 runs
@@ -57,10 +57,10 @@ throughput() {  # TIMEOUT LINES [OPTIONS...]: train_throughput.py at 1, 10 and 6
 case "$mode" in
   first)
     [ -d "$BASELINE" ] || { echo "the baseline archive $BASELINE is missing: carry it" >&2; exit 1; }
-    timeout 230 python3 benchmarks/iteration_latency.py --iterations 1000 --reps 3 --only-flags --scheduling CONCURRENT \
-      --baseline "$BASELINE" --hlo-out "$OUT/iter_hlo.txt" --out "$OUT/latency.json" > "$OUT/latency.log" 2>&1
+    timeout 270 python3 benchmarks/iteration_latency.py --iterations 1000 --reps 3 --only-flags --scheduling CONCURRENT \
+      --no-dot-merger --baseline "$BASELINE" --hlo-out "$OUT/iter_hlo.txt" --out "$OUT/latency.json" > "$OUT/latency.log" 2>&1
     echo "latency exited with $? (124: cut off by its timeout; the rows done are in latency.json)"
-    quiet "$OUT/latency.log" 14
+    quiet "$OUT/latency.log" 22
     grep "^loop body" "$OUT/latency.log"  # kernels by kind and by part, beside session 6's 174
     # The fastest of the four orders and modes (ties to the default), as options of each command.
     read -r pwd_opts tput_opts < <(python3 benchmarks/gpu_session_pick.py "$OUT/latency.json")
@@ -68,10 +68,10 @@ case "$mode" in
     echo "fastest: ${pwd_opts:-the defaults}" | tr ',' ' '
     gzip -f "$OUT"/iter_hlo*.txt; bundle latency
     # shellcheck disable=SC2086
-    paper_run 190 140 6 --protocol.checkpoint-seconds 600 ${pwd_opts//,/ }
+    paper_run 170 120 6 --protocol.checkpoint-seconds 600 ${pwd_opts//,/ }
     bundle paper
     # shellcheck disable=SC2086
-    throughput 130 12 ${tput_opts//,/ }
+    throughput 120 12 ${tput_opts//,/ }
     bundle train ;;
   measure)
     [ -d "$BASELINE" ] || { echo "the baseline archive $BASELINE is missing: carry it" >&2; exit 1; }

@@ -22,6 +22,8 @@ script times, for one run (and optionally 10 and 60 vmapped runs):
   compiled with ``xla_gpu_command_buffer_scheduling_mode=MODE`` (XLA's default, LHS, runs a CUDA
   graph's kernels one after another; CONCURRENT orders them by the buffers they read and write only),
   with the largest difference of the actors' parameters after the same warm-up chunk;
+* ``--no-dot-merger``: with ``--scheduling``, the iteration (both orders) under each mode once more with
+  XLA's dot merger off (``RunConfig.gpu_dot_merger``);
 * ``--baseline DIR`` (repeatable): the same iteration from an older checkout of the package (a subprocess running
   that checkout's ``benchmarks/train_throughput.py``), for a ratio measured in the same call;
 * ``--xla-flags "FLAGS" ...``: the iteration again in a subprocess per value of ``XLA_FLAGS``.
@@ -71,14 +73,15 @@ def best_us(timer, reps: int) -> float:
 
 
 def iteration_timer(env, cfg: LearnerConfig, runs: int, iterations: int, hlo_out: str | None = None,
-                    mode: str | None = None):
+                    mode: str | None = None, dot_merger: bool = True):
     """Times online iterations of ``runs`` vmapped PwD-MARL runs, every iteration making its updates.
 
     ``hlo_out``: also write the compiled chunk's optimised HLO there (its kernels, for counting).
-    ``mode``: XLA's command-buffer scheduling mode (``RunConfig.gpu_scheduling``).
+    ``mode``, ``dot_merger``: ``RunConfig.gpu_scheduling`` (XLA's command-buffer scheduling mode) and
+    ``RunConfig.gpu_dot_merger``.
     """
     learner = Learner(env, cfg)
-    programs = chunk_programs(learner, mode)
+    programs = chunk_programs(learner, mode, dot_merger=dot_merger)
     ts = programs.init(jax.vmap(jax.random.PRNGKey)(jnp.arange(runs)), stacked(["pwd"] * runs))
     onl = programs.online
     if hlo_out:
@@ -208,6 +211,9 @@ def main():
     ap.add_argument("--scheduling", type=str, action="append", default=[],
                     help="repeat: a command-buffer scheduling mode (e.g. CONCURRENT) to time the iteration, env step "
                          "and update under, in this process")
+    ap.add_argument("--no-dot-merger", action="store_true",
+                    help="with --scheduling: also time the iteration (both orders) under each mode with XLA's dot "
+                         "merger off (RunConfig.gpu_dot_merger)")
     ap.add_argument("--only-iteration", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--only-flags", action="store_true",
                     help="time the iteration (both orders, and under --scheduling), --baseline and --xla-flags rows "
@@ -258,14 +264,16 @@ def main():
     timers = [("iteration (1 env, 1 update per agent)", iteration_timer(env, paper, 1, args.iterations, args.hlo_out), 1, 1),
               (SAMPLE_FIRST, iteration_timer(env, first, 1, args.iterations, hlo_first), 1, 1)]
     agreement = {}  # a scheduling mode's iteration against the default's, same config and warm-up
+    merger = [True, False] if args.no_dot_merger else [True]
     for mode in args.scheduling:
-        for label, cfg, base in [("iteration", paper, timers[0]), (SAMPLE_FIRST, first, timers[1])]:
+        orders = [("iteration", paper, timers[0]), (SAMPLE_FIRST, first, timers[1])]
+        for label, cfg, base, dm in [(*order, dm) for dm in merger for order in orders]:
             try:
-                t = iteration_timer(env, cfg, 1, args.iterations, mode=mode)
+                t = iteration_timer(env, cfg, 1, args.iterations, mode=mode, dot_merger=dm)
             except Exception as e:  # e.g. a mode this XLA does not know: say so, time the rest
                 print(f"scheduling {mode}: {type(e).__name__}: {str(e)[:300]}", file=sys.stderr)
                 break
-            what = f"{label}, scheduling {mode}"
+            what = f"{label}, scheduling {mode}" + ("" if dm else f", {NO_DOT_MERGER}")
             agreement[what] = float(np.max(np.abs(t[2] - base[1][2])))
             print(f"{what}: actors after the warm-up differ from the default's by at most {agreement[what]:.3g}")
             timers.append((what, t, 1, 1))
@@ -303,6 +311,7 @@ def main():
 
 
 SAMPLE_FIRST = "iteration, minibatch sampled before the store (LearnerConfig.sample_first)"
+NO_DOT_MERGER = "no dot merger (RunConfig.gpu_dot_merger)"
 
 
 if __name__ == "__main__":

@@ -33,13 +33,13 @@ import report  # noqa: E402
 
 
 def measure(env, runs: int, variants: list[str], pretrain_steps: int, iterations: int, reps: int, cfg: LearnerConfig,
-            scheduling: str | None = None):
+            scheduling: str | None = None, dot_merger: bool = True):
     learner = Learner(env, cfg)
     names = [variants[i % len(variants)] for i in range(runs)]
     switches = stacked(names)
     any_demo = any(VARIANTS[v].online_demo > 0 for v in names)
     keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(runs))
-    programs = chunk_programs(learner, scheduling)
+    programs = chunk_programs(learner, scheduling, dot_merger=dot_merger)
     ts = programs.init(keys, switches)
     # Random "demonstrations" of the right shape: throughput does not depend on their values.
     k = jax.random.PRNGKey(1)
@@ -93,6 +93,7 @@ def main():
     ap.add_argument("--sample-first", action="store_true", help="LearnerConfig.sample_first (minibatches before the store)")
     ap.add_argument("--gpu-scheduling", type=str, default=None, choices=["LHS", "CONCURRENT", "SERIALIZE"],
                     help="RunConfig.gpu_scheduling (default: XLA's own)")
+    ap.add_argument("--no-dot-merger", action="store_true", help="RunConfig.gpu_dot_merger off")
     ap.add_argument("--out", type=str, default=None)
     args = ap.parse_args()
     env = mjflock.make("flocking")
@@ -101,7 +102,7 @@ def main():
     rows = []
     for r in args.runs:  # each row printed as it is measured, so that a command cut off keeps the ones done
         rows.append(measure(env, r, args.variants, args.pretrain_steps, args.iterations, args.reps, cfg,
-                            args.gpu_scheduling))
+                            args.gpu_scheduling, not args.no_dot_merger))
         print(f"{r} runs: pretrain update {rows[-1]['pretrain_update_us']:.0f} µs, online iteration "
               f"{rows[-1]['iteration_us']:.0f} µs, compile {rows[-1]['compile_s']:.0f} s", flush=True)
     dev = jax.devices()[0]
@@ -112,7 +113,8 @@ def main():
               f"--variants {' '.join(args.variants)} --pretrain-steps {args.pretrain_steps} --iterations {args.iterations} "
               f"--buffer-size {args.buffer_size}"
               + (" --sample-first" if args.sample_first else "")
-              + (f" --gpu-scheduling {args.gpu_scheduling}" if args.gpu_scheduling else ""))
+              + (f" --gpu-scheduling {args.gpu_scheduling}" if args.gpu_scheduling else "")
+              + (" --no-dot-merger" if args.no_dot_merger else ""))
     lines = [header, "", "| runs | variants | pretrain update µs | updates/s (all runs) | online iteration µs | "
              "env steps/s (all runs) | compile s | buffer copies in the compiled chunk |",
              "| --- | --- | --- | --- | --- | --- | --- | --- |"]

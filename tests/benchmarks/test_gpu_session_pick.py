@@ -55,3 +55,16 @@ def test_the_command_prints_dashes_for_the_defaults_and_refuses_a_file_without_i
 @pytest.mark.parametrize("what", [FIRST, CONC])
 def test_every_option_row_is_recognised(what):
     assert pick.options(what) != ([], [])
+
+
+UNMERGED = BOTH + ", no dot merger (RunConfig.gpu_dot_merger)"
+
+
+def test_a_row_without_the_dot_merger_maps_to_its_flags_and_may_round_further():
+    table = rows(200, 190, 180, 150) + [{"what": UNMERGED, "runs": 1, "us": 100}]
+    table[-3]["agreement"] = {CONC: 0.0, BOTH: 0.0, UNMERGED: 0.01}  # beyond AGREEMENT, within the unmerged bound
+    assert pick.pick(table) == UNMERGED
+    assert pick.options(UNMERGED) == (["--learner.sample-first", "--gpu-scheduling", "CONCURRENT", "--no-gpu-dot-merger"],
+                                      ["--sample-first", "--gpu-scheduling", "CONCURRENT", "--no-dot-merger"])
+    table[-3]["agreement"][UNMERGED] = 0.5  # a kernel run out of order
+    assert pick.pick(table) == BOTH

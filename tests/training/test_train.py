@@ -247,6 +247,20 @@ def test_gpu_scheduling_reaches_the_compiler():
         jax.jit(lambda x: x + 2, compiler_options=compiler_options("NO_SUCH_MODE"))(1)
 
 
+def test_no_gpu_dot_merger_reaches_the_compiler_options():
+    from training.core.cli import parse
+    from training.core.runner import compiler_options
+
+    assert parse(("pwd",), ["--preset", "smoke"]).gpu_dot_merger
+    assert not parse(("pwd",), ["--preset", "smoke", "--no-gpu-dot-merger"]).gpu_dot_merger
+    both = compiler_options("CONCURRENT", dot_merger=False)
+    assert both == {"xla_gpu_command_buffer_scheduling_mode": "CONCURRENT", "xla_gpu_dot_merger_threshold_mb": 0}
+    assert compiler_options("default", dot_merger=False) == {"xla_gpu_dot_merger_threshold_mb": 0}
+    assert int(jax.jit(lambda x: x + 3, compiler_options=both)(1)) == 4  # XLA knows the option's name
+    with pytest.raises(Exception, match="No such compile option"):  # as a misspelt name would be
+        jax.jit(lambda x: x + 4, compiler_options={"xla_gpu_dot_merger_threshold_mbx": 0})(1)
+
+
 def test_cli_help_documents_options():
     p = subprocess.run([sys.executable, "-m", "training.pwd", "--help"], capture_output=True, text=True, timeout=120)
     assert p.returncode == 0

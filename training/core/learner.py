@@ -443,7 +443,11 @@ class Learner:
             obs = ts.env_state.obs
             std = self.noise_std(ts.episodes, total_episodes)
             # Gaussian exploration noise on the force, then back onto the unit disk and into the env's action.
-            action = action_from_force(self.force(ts.nets.actor, obs) + std * noise)
+            # The barrier keeps XLA from fusing this forward pass into the actor's Adam step, a kernel that
+            # reads the same weights: fused, the env step waited for the whole update even with
+            # ``sample_first`` (H100 target: longest chain 39 kernels with the fusion, 31 without;
+            # benchmarks/gpu_kernels.md). It computes nothing and leaves the numbers as they were.
+            action = action_from_force(self.force(jax.lax.optimization_barrier(ts.nets.actor), obs) + std * noise)
             env_state, out = step(fresh, ts.env_state, action, self.params)
             tr = rb.Transition(obs, action, out.reward, out.info["final_obs"], out.terminated, out.truncated)
             done = out.terminated | out.truncated

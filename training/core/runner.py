@@ -122,6 +122,11 @@ class RunConfig:
     """How XLA orders the kernels of a GPU program's CUDA graphs (``xla_gpu_command_buffer_scheduling_mode``):
     'default' leaves XLA's choice (LHS: one after another); CONCURRENT orders them only by the buffers
     they share, so independent kernels run side by side. No effect on a CPU."""
+    gpu_dot_merger: bool = True
+    """Let XLA's dot merger join matrix products that share an operand into one (``xla_gpu_dot_merger_threshold_mb``):
+    the critic's TD pass and the actor loss's pass through it then run as one product per layer, one
+    kernel fewer each, but each waits for the other's input. ``--no-gpu-dot-merger`` keeps them apart,
+    so that under CONCURRENT they can overlap (``benchmarks/gpu_kernels.md``). No effect on a CPU."""
     protocol: Protocol = Protocol()
     learner: LearnerConfig = LearnerConfig()
 
@@ -239,7 +244,7 @@ class Program:
         self.any_online_demo = any(s.online_demo > 0 for s in sw)
         self.needs_demos = self.any_pretrain or self.any_online_demo
         self.sharding = self._run_sharding() if config.shard else None
-        self.programs = chunk_programs(self.learner, config.gpu_scheduling, self.sharding)
+        self.programs = chunk_programs(self.learner, config.gpu_scheduling, self.sharding, config.gpu_dot_merger)
 
     def _stopped(self, signum: int | None) -> dict:
         """What a run stopped early returns, after saying how to continue it.
@@ -525,12 +530,14 @@ class ChunkPrograms(NamedTuple):
     evaluate: Callable  # (ts, key, num_episodes) -> results
 
 
-def chunk_programs(learner: Learner, gpu_scheduling: str | None = None, sharding=None) -> ChunkPrograms:
+def chunk_programs(learner: Learner, gpu_scheduling: str | None = None, sharding=None,
+                   dot_merger: bool = True) -> ChunkPrograms:
     """What training runs, jitted once for the runner and the benchmarks alike.
 
-    ``gpu_scheduling``: :attr:`RunConfig.gpu_scheduling`; ``sharding``: where ``init`` puts the runs.
+    ``gpu_scheduling``, ``dot_merger``: :attr:`RunConfig.gpu_scheduling`, :attr:`RunConfig.gpu_dot_merger`;
+    ``sharding``: where ``init`` puts the runs.
     """
-    opts = compiler_options(gpu_scheduling)
+    opts = compiler_options(gpu_scheduling, dot_merger)
     return ChunkPrograms(
         init=jax.jit(jax.vmap(learner.init), out_shardings=sharding),
         pretrain=jax.jit(jax.vmap(learner.pretrain_chunk, in_axes=(0, None, None)), static_argnums=2,
@@ -541,11 +548,13 @@ def chunk_programs(learner: Learner, gpu_scheduling: str | None = None, sharding
     )
 
 
-def compiler_options(gpu_scheduling: str | None) -> dict | None:
-    """``jax.jit``'s compiler options for a :attr:`RunConfig.gpu_scheduling` value (None or 'default': XLA's own)."""
-    if gpu_scheduling in (None, "default"):
-        return None
-    return {"xla_gpu_command_buffer_scheduling_mode": gpu_scheduling}
+def compiler_options(gpu_scheduling: str | None, dot_merger: bool = True) -> dict | None:
+    """``jax.jit``'s compiler options for :attr:`RunConfig.gpu_scheduling` (None or 'default': XLA's own) and
+    :attr:`RunConfig.gpu_dot_merger` (None: XLA's defaults for both)."""
+    opts = {} if gpu_scheduling in (None, "default") else {"xla_gpu_command_buffer_scheduling_mode": gpu_scheduling}
+    if not dot_merger:
+        opts["xla_gpu_dot_merger_threshold_mb"] = 0  # XLA merges dots up to this many MB: none
+    return opts or None
 
 
 def estimate_buffer_bytes(learner: Learner) -> int:
