@@ -24,8 +24,10 @@ The contract (documented in ``assets/README.md``) in short:
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import hashlib
 import os
+import re
 from pathlib import Path
 
 import mujoco
@@ -36,6 +38,8 @@ ASSETS = Path(__file__).resolve().parent.parent / "assets"
 _ROUND = (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CAPSULE)
 _BOX = mujoco.mjtGeom.mjGEOM_BOX
 _PLANE = mujoco.mjtGeom.mjGEOM_PLANE
+NUMERICS = ("map_size", "obstacle_area", "obstacle_size_range", "start_area", "start_radius", "target_margin")
+"""The ``<custom><numeric>`` names an arena may give (assets/README.md); any other is refused as a likely typo."""
 
 
 class ArenaError(ValueError):
@@ -252,6 +256,22 @@ def _check(m: mujoco.MjModel, xml: str, src: str) -> Arena:
     if not agents:
         raise ArenaError(f"arena {src} has no agents: add bodies named agent0, agent1, ... (see assets/README.md).")
     n = len(agents)
+    stray = [name for name in (_name(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(m.nbody))
+             if re.fullmatch(r"agent\d+", name) and int(name[5:]) >= n]
+    if stray:
+        raise ArenaError(f"arena {src}: body '{stray[0]}' comes after agent0..agent{n - 1} with a gap; number the "
+                         f"agents agent0, agent1, ... without gaps.")
+    unknown = sorted(set(_name(m, mujoco.mjtObj.mjOBJ_NUMERIC, i) for i in range(m.nnumeric)) - set(NUMERICS))
+    if unknown:
+        close = difflib.get_close_matches(unknown[0], NUMERICS, n=1)
+        hint = f"did you mean '{close[0]}'? " if close else ""
+        raise ArenaError(f"arena {src}: <numeric name=\"{unknown[0]}\"> is not one mjflock reads; {hint}the names "
+                         f"are {', '.join(NUMERICS)} (assets/README.md).")
+    if m.opt.integrator != mujoco.mjtIntegrator.mjINT_EULER:
+        raise ArenaError(f"arena {src}: set <option integrator=\"Euler\"/>: the env's motor forces reach the capped "
+                         "velocity in one step only under MuJoCo's semi-implicit Euler (assets/README.md).")
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
 
     if m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_GRAVITY == 0 and np.any(m.opt.gravity[:2] != 0):
         raise ArenaError(f"arena {src} has horizontal gravity; set <option gravity=\"0 0 0\"/> or disable gravity.")
@@ -272,8 +292,10 @@ def _check(m: mujoco.MjModel, xml: str, src: str) -> Arena:
                     f"arena {src}: agent{i} has no slide joint '{jname}'; give each agent body two slide "
                     f"joints agent{i}_x (axis 1 0 0) and agent{i}_y (axis 0 1 0)."
                 )
-            if not np.allclose(m.jnt_axis[j], axis):
-                raise ArenaError(f"arena {src}: joint '{jname}' must have axis=\"{' '.join(map(str, axis))}\".")
+            if not np.allclose(d.xaxis[j], axis):  # in the world: a turned body turns its joints' axes
+                raise ArenaError(f"arena {src}: joint '{jname}' must slide along the world's {axis_name} axis: give it "
+                                 f"axis=\"{' '.join(map(str, axis))}\" and leave body agent{i} unturned (no euler, quat "
+                                 "or axisangle).")
             dof = m.jnt_dofadr[j]
             if m.dof_damping[dof] != 0 or m.jnt_stiffness[j] != 0 or m.dof_frictionloss[dof] != 0:
                 raise ArenaError(
@@ -283,10 +305,8 @@ def _check(m: mujoco.MjModel, xml: str, src: str) -> Arena:
             acts = [u for u in range(m.nu) if m.actuator_trntype[u] == mujoco.mjtTrn.mjTRN_JOINT
                     and m.actuator_trnid[u, 0] == j]
             if len(acts) != 1:
-                raise ArenaError(
-                    f"arena {src}: joint '{jname}' needs exactly one motor (found {len(acts)}); add "
-                    f"<motor joint=\"{jname}\"/> to <actuator>."
-                )
+                fix = f"add <motor joint=\"{jname}\"/> to <actuator>" if not acts else "remove all but one"
+                raise ArenaError(f"arena {src}: joint '{jname}' needs exactly one motor (found {len(acts)}); {fix}.")
             u = acts[0]
             if m.actuator_biastype[u] != 0 or m.actuator_gaintype[u] != 0 or m.actuator_dyntype[u] != 0:
                 raise ArenaError(f"arena {src}: actuator on '{jname}' must be a plain <motor>.")
@@ -294,6 +314,9 @@ def _check(m: mujoco.MjModel, xml: str, src: str) -> Arena:
             gear[i, a] = m.actuator_gear[u, 0]
             lim = np.abs(m.actuator_ctrlrange[u]).min() if m.actuator_ctrllimited[u] else np.inf
             ctrl_limit[i, a] = lim
+        if m.body_jntnum[b] != 2:
+            raise ArenaError(f"arena {src}: agent{i} has {m.body_jntnum[b]} joints; give it only the slide joints "
+                             f"agent{i}_x and agent{i}_y.")
         mass[i] = m.body_subtreemass[b] + m.dof_armature[dof_adr[i, 0]]
         geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == b]
         if len(geoms) != 1 or m.geom_type[geoms[0]] != mujoco.mjtGeom.mjGEOM_SPHERE:
@@ -302,19 +325,24 @@ def _check(m: mujoco.MjModel, xml: str, src: str) -> Arena:
     if np.any(m.body_parentid[agents] != 0):
         raise ArenaError(f"arena {src}: agent bodies must be children of <worldbody>.")
 
-    d = mujoco.MjData(m)
-    mujoco.mj_kinematics(m, d)
     home = d.xpos[agents][:, :2].copy()
     heights = d.xpos[agents][:, 2]
     if np.ptp(heights) > 1e-9:
         raise ArenaError(f"arena {src}: all agents must be at the same height (body pos z).")
 
     rf = mujoco.mjtSensor.mjSENS_RANGEFINDER
+    site_id = lambda name: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, name)  # noqa: E731
+    for site in sorted({int(m.sensor_objid[j]) for j in range(m.nsensor) if m.sensor_type[j] == rf}):
+        name = _name(m, mujoco.mjtObj.mjOBJ_SITE, site)
+        ik = re.fullmatch(r"agent(\d+)_rf(\d+)", name)
+        if not ik or int(ik[1]) >= n or (int(ik[2]) > 0 and site_id(f"agent{ik[1]}_rf{int(ik[2]) - 1}") < 0):
+            raise ArenaError(f"arena {src}: the rangefinder on site '{name or site}' would be ignored: an agent's rays "
+                             "are its sites agent{i}_rf0, agent{i}_rf1, ... numbered without gaps; rename the site.")
     ray_angle, ray_offset, sensor_adr, cutoffs = None, None, np.zeros((n, 0), np.int32), []
     for i, b in enumerate(agents):
         ks = []
         k = 0
-        while (s := mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"agent{i}_rf{k}")) >= 0:
+        while (s := site_id(f"agent{i}_rf{k}")) >= 0:
             ks.append(s)
             k += 1
         if not ks:
@@ -382,6 +410,10 @@ def _check(m: mujoco.MjModel, xml: str, src: str) -> Arena:
             bname = _name(m, mujoco.mjtObj.mjOBJ_BODY, b)
             raise ArenaError(f"arena {src}: obstacle body '{bname}' has joints; obstacles do not move by physics.")
         kind, size = _cross_section(m, g, z, src)
+        if np.all(np.asarray(size) <= 0):
+            gname = _name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"#{g}"
+            raise ArenaError(f"arena {src}: geom '{gname}' does not reach the agents' height (z = {z:g}), so rays "
+                             "cannot see it and agents cannot touch it; move it to that height or remove it.")
         pos = d.geom_xpos[g][:2].copy()
         yaw = _yaw_of(geom_world_quat(m, g), "geom", src) if kind == "square" else 0.0
         is_obstacle = b != 0 and _name(m, mujoco.mjtObj.mjOBJ_BODY, b).startswith("obstacle")
@@ -410,11 +442,16 @@ def _check(m: mujoco.MjModel, xml: str, src: str) -> Arena:
         raise ArenaError(f"arena {src}: obstacle_size_range must be two numbers 0 < low <= high.")
     if map_size <= 0:
         raise ArenaError(f"arena {src}: map_size must be positive.")
+    if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_NUMERIC, "obstacle_area") >= 0 and not 0 < area <= map_size / 2:
+        raise ArenaError(f"arena {src}: obstacle_area must lie in (0, map_size / 2] (it is {area:g}); remove it to "
+                         "keep the obstacles where the file places them.")
     start_area = _numeric(m, "start_area", 1, default=2.0, src=src)
     start_radius = _numeric(m, "start_radius", 1, default=1.0, src=src)
     target_margin = _numeric(m, "target_margin", 1, default=2.0, src=src)
     if not 0 < target_margin < map_size / 2:
         raise ArenaError(f"arena {src}: target_margin must lie between 0 and map_size / 2.")
+    if not 0 <= start_area < map_size / 2 or start_radius <= 0:
+        raise ArenaError(f"arena {src}: start_area must lie in [0, map_size / 2) and start_radius be positive.")
 
     return Arena(
         path=src,

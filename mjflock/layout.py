@@ -102,7 +102,7 @@ def _draw_obstacles(key, arena_scene: Scene, area, size_range, start, target, ag
         b_half2 = jnp.broadcast_to(arena_scene.box_half[:, None, :], (mb, _CANDIDATES, 2))
     yaw = jnp.broadcast_to(arena_scene.box_yaw[:, None], (mb, _CANDIDATES))
     flat = lambda x: x.reshape((-1,) + x.shape[2:])  # noqa: E731
-    b_gap = sensors.box_distance(keep, flat(b_pos), flat(b_half2), flat(yaw)).T.reshape(mb, _CANDIDATES, -1)
+    b_gap = sensors.box_distance(keep, flat(b_pos), flat(b_half2), flat(yaw)).T.reshape(mb, _CANDIDATES, len(keep))
     b_ok = jnp.all(b_gap - keep_r > 0, axis=-1)
     pick = jnp.argmax(b_ok, axis=1) if mb else jnp.zeros((0,), jnp.int32)
     box_pos = jnp.take_along_axis(b_pos, pick[:, None, None], axis=1)[:, 0]

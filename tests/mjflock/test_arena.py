@@ -88,9 +88,51 @@ def test_the_shipped_arena_loads():
                  id="no-map-size"),
     pytest.param(re.sub(r' material="\w+"', "", drop(FLOCKING, r"<material ")),
                  r"has no <material>, which MJX's rangefinders need; add one to <asset>", id="no-material"),
+    # Mistakes that used to load and then quietly do something else (session 12's review).
+    pytest.param(re.sub(r'agent(\d)_rf1"', r'agent\1_rf9"', FLOCKING),
+                 r"the rangefinder on site 'agent0_rf9' would be ignored: .* numbered without gaps", id="ray-number-gap"),
+    pytest.param(FLOCKING.replace('"agent0_rf1"', '"agent0_rfl"'),
+                 r"the rangefinder on site 'agent0_rfl' would be ignored", id="misnamed-ray-site"),
+    pytest.param(replace(FLOCKING, '<numeric name="obstacle_area"', '<numeric name="obstacle_areas"'),
+                 r"<numeric name=\"obstacle_areas\"> is not one mjflock reads; did you mean 'obstacle_area'\?",
+                 id="misspelt-numeric"),
+    pytest.param(replace(FLOCKING, '<numeric name="obstacle_area" data="12"/>', '<numeric name="obstacle_area" data="-8"/>'),
+                 r"obstacle_area must lie in \(0, map_size / 2\] \(it is -8\)", id="negative-obstacle-area"),
+    pytest.param(replace(FLOCKING, '<numeric name="obstacle_area" data="12"/>', '<numeric name="obstacle_area" data="30"/>'),
+                 r"obstacle_area must lie in \(0, map_size / 2\] \(it is 30\)", id="obstacle-area-beyond-map"),
+    pytest.param(replace(FLOCKING, '<numeric name="start_area" data="2"/>', '<numeric name="start_area" data="-1"/>'),
+                 r"start_area must lie in \[0, map_size / 2\)", id="negative-start-area"),
+    pytest.param(re.sub(r'<body name="(agent\d)" pos="([^"]+)"', r'<body name="\1" pos="\2" euler="0 0 90"', FLOCKING),
+                 r"joint 'agent0_x' must slide along the world's x axis: .* leave body agent0 unturned", id="turned-agent"),
+    pytest.param(replace(FLOCKING, '<joint name="agent1_y" axis="0 1 0"/>',
+                         '<joint name="agent1_y" axis="0 1 0"/><joint name="agent1_z" type="slide" axis="0 0 1"/>'),
+                 r"agent1 has 3 joints; give it only the slide joints agent1_x and agent1_y", id="third-joint"),
+    pytest.param(replace(FLOCKING, '<motor name="agent0_x" joint="agent0_x" gear="1" ctrlrange="-1 1"/>',
+                         '<motor name="agent0_x" joint="agent0_x" gear="1" ctrlrange="-1 1"/><motor joint="agent0_x"/>'),
+                 r"joint 'agent0_x' needs exactly one motor \(found 2\); remove all but one", id="two-motors"),
+    pytest.param(FLOCKING.replace('"agent2', '"agent3'),
+                 r"body 'agent3' comes after agent0..agent1 with a gap; number the agents", id="agent-number-gap"),
+    pytest.param(replace(FLOCKING, 'integrator="Euler"', 'integrator="RK4"'),
+                 r'set <option integrator="Euler"/>', id="rk4"),
+    pytest.param(replace(FLOCKING, '<body name="obstacle_round0" pos="-10 6 1"',
+                         '<body name="obstacle_round0" pos="-10 6 9"'),
+                 r"geom 'obstacle_round0' does not reach the agents' height \(z = 0.2\)", id="obstacle-above-plane"),
 ])
 def test_broken_arena_is_refused_with_one_clear_error(xml, match):
     refused(xml, match)
+
+
+@pytest.mark.parametrize("kept", ["round", "square", "none"])
+def test_an_arena_with_one_kind_of_drawn_obstacle_or_none_draws_layouts(kept):
+    """Round-only (and square-only, and no obstacle bodies beside ``obstacle_area``) arenas draw their layouts."""
+    xml = FLOCKING
+    for kind in {"round", "square"} - {kept}:
+        xml = re.sub(rf'\s*<body name="obstacle_{kind}\d".*?</body>', "", xml, flags=re.DOTALL)
+    env = mjflock.make(xml)
+    state = env.reset(jax.random.PRNGKey(0))
+    counts = {"round": (5, 0), "square": (0, 5), "none": (0, 0)}[kept]
+    assert (state.layout.obstacles.circle_pos.shape[0], state.layout.obstacles.box_pos.shape[0]) == counts
+    assert env.step(state, np.zeros((3, 2)))[1].obs.shape == (3, env.obs_size)
 
 
 def test_cylinder_error_says_why_and_what_to_use():
