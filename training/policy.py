@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import mjflock
 from training.core import checkpoint
 from training.core.learner import Learner
-from training.core.runner import config_from_json
+from training.core.runner import check_arena, config_from_json
 
 
 def load_policy(run_dir, seed: int = 0, variant: str | None = None):
@@ -19,7 +19,7 @@ def load_policy(run_dir, seed: int = 0, variant: str | None = None):
 
     ``policy_fn(obs (..., n, obs_size)) -> action (..., n, 2)`` is the noise-free actor of the latest
     checkpoint, jitted (one compile per observation shape). Refuses a folder without config.json or
-    checkpoint, or a seed it does not hold.
+    checkpoint, a seed it does not hold, or an arena file changed since the run was trained.
     """
     run_dir = Path(run_dir)
     path = run_dir / "config.json"
@@ -31,6 +31,7 @@ def load_policy(run_dir, seed: int = 0, variant: str | None = None):
     if (variant, seed) not in runs:
         raise ValueError(f"{run_dir} holds runs {runs}, not variant {variant!r} with seed {seed}.")
     env = mjflock.make(cfg.arena)
+    check_arena(run_dir, env)
     learner = Learner(env, cfg.learner)
     from training.variants import stacked
 

@@ -295,6 +295,26 @@ def test_load_policy_and_replay_a_trained_run(program, uninterrupted, tmp_path):
     assert out.exists() and out.stat().st_size > 0
 
 
+def test_a_run_whose_arena_file_changed_is_refused_by_resume_and_load_policy(program, uninterrupted, tmp_path):
+    import shutil
+
+    from training.policy import load_policy
+
+    _, run_dir = uninterrupted
+    copy = tmp_path / "run"
+    shutil.copytree(run_dir, copy)
+    record = json.loads((copy / "config.json").read_text())
+    assert record["arena_sha256"] == program.env.arena.sha256
+    record["arena_sha256"] = "0" * 64  # as if the arena file had been edited since the run was trained
+    (copy / "config.json").write_text(json.dumps(record))
+    before = {p.name: p.read_bytes() for p in copy.rglob("*") if p.is_file()}
+    for attempt in (lambda: load_policy(copy), lambda: program.with_changes(run_dir=str(copy), resume=True).run()):
+        with pytest.raises(ValueError, match=r"was trained on arena '.+' with sha256 000000000000\.\.\., but that file "
+                                             r"now has .+: it has changed since; restore it"):
+            attempt()
+    assert {p.name: p.read_bytes() for p in copy.rglob("*") if p.is_file()} == before  # nothing touched
+
+
 def test_resume_says_which_flags_its_config_overrides(tmp_path, capsys):
     from training.core.cli import parse
 

@@ -166,6 +166,20 @@ def config_from_json(d: dict) -> RunConfig:
     return RunConfig(**rest, protocol=p, learner=lc)
 
 
+def check_arena(run_dir: Path, env) -> None:
+    """Refuse ``env`` for the run folder ``run_dir`` if its arena is not the one the run was trained on.
+
+    The folder's config.json names the arena as it was given (a path, or a name) and records its sha256
+    (folders before that record pass unchecked).
+    """
+    record = json.loads((Path(run_dir) / "config.json").read_text())
+    saved = record.get("arena_sha256")
+    if saved is not None and saved != env.arena.sha256:
+        raise ValueError(f"{run_dir} was trained on arena '{record.get('arena')}' with sha256 {saved[:12]}..., but that "
+                         f"file now has {env.arena.sha256[:12]}...: it has changed since; restore it, or train a new "
+                         "run on the edited arena.")
+
+
 def _number(value) -> float | None:
     value = float(value)
     return value if np.isfinite(value) else None
@@ -295,6 +309,7 @@ class Program:
         if cfg.resume:
             if not (run_dir / "config.json").exists():
                 raise FileNotFoundError(f"--resume: {run_dir} holds no config.json; start it without --resume.")
+            check_arena(run_dir, self.env)
         elif run_dir.exists() and any(run_dir.iterdir()):
             raise FileExistsError(
                 f"run folder {run_dir} already exists; pass --resume to continue it or choose another --run-dir."
