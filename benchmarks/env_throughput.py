@@ -32,7 +32,6 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
-from mujoco import mjx
 
 import mjflock
 from mjflock import sensors
@@ -141,6 +140,8 @@ def profile_parts(env, reset_batch, num_envs: int, steps: int):
         k, total = c
         k, k_r = jax.random.split(k)
         return k, total + env.reset_batch(k_r, num_envs).obs.sum()
+
+    from mujoco import mjx  # after mjflock, which imports it without MJX's warp lines
 
     model, data0 = env._mjx_model, env._data0
 
