@@ -23,6 +23,8 @@ from typing import Any
 
 import tyro
 
+from training.core.outputs import OutputError, output_path
+
 AXES = ("seed", "episodes", "env_steps")
 """Row keys that place a row (its seed and step) rather than measure anything."""
 
@@ -206,7 +208,7 @@ def _cli_tensorboard(run_dir: tyro.conf.Positional[Path]) -> None:
 
 
 def _cli_marl_eval(run_dirs: tyro.conf.Positional[tuple[Path, ...]], out: Path, env_name: str = "mjflock",
-                   task_name: str | None = None) -> None:
+                   task_name: str | None = None, overwrite: bool = False) -> None:
     """Write the evaluation rows of one or more run folders as marl-eval's raw-data JSON.
 
     Args:
@@ -214,7 +216,9 @@ def _cli_marl_eval(run_dirs: tyro.conf.Positional[tuple[Path, ...]], out: Path, 
         out: the JSON file to write.
         env_name: the environment level of the layout.
         task_name: the task level; by default each run's arena.
+        overwrite: replace --out if it exists (otherwise an existing file is refused).
     """
+    out = output_path(out, overwrite, (".json",))
     data = export_marl_eval(run_dirs, out, env_name, task_name)
     runs = sum(len(seeds) for algos in data[env_name].values() for seeds in algos.values())
     print(f"wrote {out}: {runs} runs (task, algorithm, seed) from {len(run_dirs)} run folder(s)")
@@ -225,7 +229,7 @@ def main(args: Sequence[str] | None = None) -> None:
     try:
         tyro.extras.subcommand_cli_from_dict({"tensorboard": _cli_tensorboard, "marl-eval": _cli_marl_eval},
                                              prog="python -m training.export", args=args)
-    except ExportError as e:
+    except (ExportError, OutputError) as e:
         raise SystemExit(f"error: {e}") from None
 
 

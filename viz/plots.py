@@ -38,6 +38,8 @@ from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.ticker import FixedLocator, FuncFormatter  # noqa: E402
 from scipy import stats  # noqa: E402
 
+from training.core.outputs import OutputError, output_path  # noqa: E402
+
 SCALES = {"eval/success_rate": "fifth-root", "eval/return": "symlog", "charts/success_rate": "fifth-root",
           "charts/episode_return": "symlog"}
 """y-axis scale of each metric (the paper's); other metrics are plotted on a linear axis."""
@@ -67,7 +69,9 @@ class Args:
     runs: Annotated[tuple[Path, ...], tyro.conf.Positional]
     """Run folders (each with metrics.jsonl); curves are grouped by algorithm across all of them."""
     out: Path = Path("learning_curves.png")
-    """PNG file to write."""
+    """Figure file to write: .png, or any format matplotlib writes (.pdf, .svg, ...); no suffix: .png."""
+    overwrite: bool = False
+    """Replace --out if it exists (otherwise an existing file is refused)."""
     metrics: tuple[str, ...] | None = None
     """Metrics to plot, one panel each (default: success rate and return, eval/... or charts/... by --kind)."""
     kind: Literal["eval", "train"] = "eval"
@@ -217,16 +221,19 @@ def main(args: Args) -> Path:
     if not args.runs:
         raise RunError("give at least one run folder: python -m viz.plots runs/A [runs/B ...] --out fig.png.")
     metrics = args.metrics or DEFAULT_METRICS[args.kind]
+    formats = tuple(f".{f}" for f in plt.figure().canvas.get_supported_filetypes())
+    plt.close("all")
+    out = output_path(args.out, args.overwrite, (".png", *sorted(set(formats) - {".png"})), default_suffix=".png")
     fig = plot(load_runs(args.runs, args.kind), metrics, args.title, args.bins)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(args.out, dpi=args.dpi)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=args.dpi)
     plt.close(fig)
-    print(f"wrote {args.out}")
-    return args.out
+    print(f"wrote {out}")
+    return out
 
 
 if __name__ == "__main__":
     try:
         main(tyro.cli(Args, prog=f"python -m {__spec__.name}" if __spec__ else None))
-    except RunError as e:
+    except (RunError, OutputError) as e:
         raise SystemExit(f"error: {e}") from None

@@ -31,6 +31,7 @@ import numpy as np
 import tyro
 
 import mjflock
+from training.core.outputs import output_path
 from viz import record
 
 
@@ -59,6 +60,8 @@ class Args:
     """demos: draw each episode's layout again from the dataset's seed and show it in the arena's frame."""
     out: Path = Path("replay.rrd")
     """The .rrd file to write."""
+    overwrite: bool = False
+    """Replace --out if it exists (otherwise an existing file is refused)."""
 
 
 def _count(args: Args) -> int:
@@ -150,6 +153,7 @@ def replay_demos(args: Args) -> Path:
 
 def main(args: Args) -> Path:
     """Write the replay that ``args`` asks for, print the command that opens it, and return its path."""
+    args = dataclasses.replace(args, out=output_path(args.out, args.overwrite, (".rrd",)))
     out = {"apf": replay_apf, "demos": replay_demos, "run": replay_run}[args.source](args)
     print(f"wrote {out}; open it with:\n  rerun {out}")
     return out

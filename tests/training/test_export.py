@@ -123,3 +123,8 @@ def test_cli(tmp_path, capsys):
     main(["marl-eval", str(run), "--out", str(tmp_path / "r.json")])
     assert "2 runs" in capsys.readouterr().out
     assert "seed_1" in json.loads((tmp_path / "r.json").read_text())["mjflock"]["flocking"]["pwd"]
+    before = (tmp_path / "r.json").read_bytes()
+    with pytest.raises(SystemExit, match=r"r.json already exists; pass --overwrite to replace it"):
+        main(["marl-eval", str(run), "--out", str(tmp_path / "r.json")])
+    assert (tmp_path / "r.json").read_bytes() == before
+    main(["marl-eval", str(run), "--out", str(tmp_path / "r.json"), "--overwrite"])

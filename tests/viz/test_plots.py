@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import tyro
 
+from training.core.outputs import OutputError
 from viz import plots
 
 
@@ -62,10 +63,18 @@ def test_cli_writes_a_png_of_the_expected_size(runs, tmp_path):
     args = tyro.cli(plots.Args, args=[str(runs[0]), str(runs[1]), "--out", str(out), "--dpi", "50"])
     assert plots.main(args) == out
     assert png_size(out) == (2 * 5 * 50, 4 * 50)
-    args = tyro.cli(plots.Args, args=[str(runs[0]), "--out", str(out), "--metrics", "eval/success_rate",
-                                      "eval/return", "eval/flock_distance", "--dpi", "40"])
-    plots.main(args)
+    again = [str(runs[0]), "--out", str(out), "--metrics", "eval/success_rate", "eval/return", "eval/flock_distance",
+             "--dpi", "40"]
+    with pytest.raises(OutputError, match=r"fig.png already exists; pass --overwrite to replace it"):
+        plots.main(tyro.cli(plots.Args, args=again))
+    assert png_size(out) == (2 * 5 * 50, 4 * 50)  # the first figure, untouched
+    plots.main(tyro.cli(plots.Args, args=[*again, "--overwrite"]))
     assert png_size(out) == (3 * 5 * 40, 4 * 40)
+    # No suffix: matplotlib writes a .png, and the command says so; a suffix it cannot write is refused at once.
+    assert plots.main(tyro.cli(plots.Args, args=[str(runs[0]), "--out", str(tmp_path / "bare")])) == tmp_path / "bare.png"
+    assert png_size(tmp_path / "bare.png")[1] == 4 * 100
+    with pytest.raises(OutputError, match=r"fig.rrd: this command writes \.png, .*\.pdf"):
+        plots.main(tyro.cli(plots.Args, args=[str(runs[0]), "--out", str(tmp_path / "fig.rrd")]))
 
 
 def test_figure_has_one_curve_per_algorithm_and_the_papers_axes(runs):

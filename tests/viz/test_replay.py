@@ -1,6 +1,7 @@
 """The replay CLI: a demonstration file shown in its arena, the APF source, and refused arguments."""
 
 import dataclasses
+import functools
 import subprocess
 import sys
 import types
@@ -65,20 +66,30 @@ def test_demos_replay_places_the_dataset_in_its_arena(env, rollout, tmp_path, re
 
 
 def test_bad_arguments_are_refused_before_any_work(tmp_path):
+    Args = functools.partial(replay.Args, out=tmp_path / "r.rrd")
     with pytest.raises(replay.ReplayError, match="one positive number of episodes"):
-        replay.main(replay.Args(source="apf", episodes=(1, 2)))
+        replay.main(Args(source="apf", episodes=(1, 2)))
     with pytest.raises(replay.ReplayError, match="needs --path"):
-        replay.main(replay.Args(source="demos"))
+        replay.main(Args(source="demos"))
     with pytest.raises(replay.ReplayError, match="needs --path: the run folder"):
-        replay.main(replay.Args(source="run"))
+        replay.main(Args(source="run"))
     with pytest.raises(replay.ReplayError, match="no demonstration file"):
-        replay.main(replay.Args(source="demos", path=tmp_path / "missing.npz"))
+        replay.main(Args(source="demos", path=tmp_path / "missing.npz"))
     with pytest.raises(ValueError, match="unknown APF setting"):
-        replay.main(replay.Args(source="apf", setting="best"))
+        replay.main(Args(source="apf", setting="best"))
     notes = tmp_path / "notes.json"
     notes.write_text('{"a": 1}')
     with pytest.raises(replay.ReplayError, match=r"notes.json is not a demonstration file \(not an \.npz archive"):
-        replay.main(replay.Args(source="demos", path=notes))
+        replay.main(Args(source="demos", path=notes))
+    existing = tmp_path / "old.rrd"
+    existing.write_bytes(b"an earlier replay")
+    with pytest.raises(ValueError, match=r"old.rrd already exists; pass --overwrite to replace it"):
+        replay.main(replay.Args(source="apf", episodes=(1,), out=existing))
+    assert existing.read_bytes() == b"an earlier replay"
+    with pytest.raises(ValueError, match=r"is a folder; give a file name"):
+        replay.main(replay.Args(source="apf", episodes=(1,), out=tmp_path))
+    with pytest.raises(ValueError, match=r"this command writes \.rrd files"):
+        replay.main(replay.Args(source="apf", episodes=(1,), out=tmp_path / "replay.png"))
 
 
 def test_cli_names_a_missing_run_folder_in_one_line(tmp_path):
