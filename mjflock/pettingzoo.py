@@ -162,7 +162,8 @@ class ParallelFlockEnv(ParallelEnv):
             a = np.asarray(actions[agent], np.float32)
             if a.shape != (self.env.action_size,) or not np.all(np.isfinite(a)):
                 raise ValueError(f"ParallelFlockEnv.step: the action of {agent} must be {self.env.action_size} finite "
-                                 f"numbers in [-1, 1] (force, angle), got {actions[agent]!r}.")
+                                 f"numbers (force, angle; values outside [-1, 1] are clipped to it), got "
+                                 f"{actions[agent]!r}.")
             action[self._index[agent]] = a
         self._state, out = self._jit_step(self._state, action, self.params)
         out = jax.device_get(out)

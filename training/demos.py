@@ -180,6 +180,9 @@ def save_demos(demos: Demos, path: str | os.PathLike, *, overwrite: bool = False
     try:
         with os.fdopen(fd, "wb") as f:
             np.savez(f, **demos.arrays(), metadata=np.array(json.dumps(demos.metadata)))
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it 0600: give it the mode a plain open() would
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -205,6 +208,9 @@ def load_demos(path: str | os.PathLike, env: mjflock.FlockEnv, params: mjflock.P
         with np.load(path, allow_pickle=False) as f:
             names = set(f.files)
             missing = [k for k in (*_STEP_ARRAYS, *_EPISODE_ARRAYS, "metadata") if k not in names]
+            if missing and {"obs", "metadata"} <= set(missing):  # none of its arrays: another kind of .npz
+                raise DemoError(f"{path} is an .npz archive but not a demonstration file (no 'obs' or 'metadata' in "
+                                f"it; a training checkpoint, say); pass a file made by python -m training.demos.")
             if missing:
                 raise DemoError(f"demonstration file {path} lacks array '{missing[0]}'; it is incomplete: {make} again.")
             arrays = {k: f[k] for k in (*_STEP_ARRAYS, *_EPISODE_ARRAYS)}

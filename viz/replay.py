@@ -107,6 +107,9 @@ def _file_arena(path: Path) -> str:
                           "a file made by python -m training.demos.")
     try:
         with np.load(path, allow_pickle=False) as f:
+            if "metadata" not in f.files:
+                raise ReplayError(f"{path} is an .npz archive but not a demonstration file (no metadata in it; a "
+                                  "training checkpoint, say); give --path a file made by python -m training.demos.")
             arena = json.loads(str(f["metadata"][()]))["arena"]
     except (OSError, ValueError, KeyError, TypeError) as e:
         raise ReplayError(f"cannot read the arena from {path}'s metadata ({type(e).__name__}: {e}); pass --arena.") from None
@@ -147,7 +150,11 @@ def replay_demos(args: Args) -> Path:
         raise ReplayError(f"no demonstration file at {path}; make one with python -m training.demos.")
     env = mjflock.make(args.arena or _file_arena(path))
     demos = load_demos(path, env)
-    episodes = list(args.episodes) if args.episodes else list(range(min(3, len(demos.episode_start))))
+    held = len(demos.episode_start)
+    episodes = list(args.episodes) if args.episodes else list(range(min(3, held)))
+    if any(not 0 <= e < held for e in episodes):
+        raise ReplayError(f"--episodes {' '.join(map(str, episodes))}: {path} holds episodes 0 to {held - 1}; choose "
+                          "among them.")
     return record.record_rollout(env, demos_trajectory(env, demos, episodes, args.layouts), args.out)
 
 

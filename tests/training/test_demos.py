@@ -2,6 +2,8 @@
 
 import dataclasses
 import json
+import os
+import stat
 import zipfile
 
 import jax
@@ -79,6 +81,9 @@ def test_round_trip_is_exact(env, data, saved):
     assert back.metadata == data.metadata
     with np.load(saved, allow_pickle=False) as f:  # plain numpy opens it, metadata is JSON text
         assert json.loads(str(f["metadata"][()]))["format_version"] == demos.FORMAT_VERSION
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(saved.stat().st_mode) == 0o666 & ~umask  # as any file this user writes, not mkstemp's 0600
 
 
 def test_refuses_truncated_file(env, saved, tmp_path):
@@ -109,6 +114,10 @@ def test_refuses_corrupt_member(env, saved, tmp_path):
 def test_refuses_missing_array(env, saved, tmp_path):
     with pytest.raises(DemoError, match="lacks array 'reward'"):
         demos.load_demos(rewrite(saved, tmp_path / "missing.npz", drop=("reward",)), env)
+    other = tmp_path / "state.npz"  # another kind of .npz (a checkpoint's arrays have other names)
+    np.savez(other, **{".nets.actor": np.zeros(3)})
+    with pytest.raises(DemoError, match=r"state.npz is an \.npz archive but not a demonstration file \(no 'obs' or "):
+        demos.load_demos(other, env)
 
 
 def test_refuses_wrong_obs_size(env, data, saved, tmp_path):

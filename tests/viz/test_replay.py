@@ -63,6 +63,10 @@ def test_demos_replay_places_the_dataset_in_its_arena(env, rollout, tmp_path, re
     rows = read_rrd(flat).rows
     assert "/world/obstacles/round" not in rows and "/world/map" not in rows
     np.testing.assert_allclose(agent_rows(flat)[0, :, :2], traj.pos[2, 0] - traj.target[2], atol=1e-4)
+    held = len(traj.length)
+    with pytest.raises(replay.ReplayError, match=rf"--episodes 0 {held}: .*demos.npz holds episodes 0 to {held - 1}; "):
+        replay.main(dataclasses.replace(args, episodes=(0, held), out=tmp_path / "none.rrd"))
+    assert not (tmp_path / "none.rrd").exists()
 
 
 def test_bad_arguments_are_refused_before_any_work(tmp_path):
@@ -81,6 +85,10 @@ def test_bad_arguments_are_refused_before_any_work(tmp_path):
     notes.write_text('{"a": 1}')
     with pytest.raises(replay.ReplayError, match=r"notes.json is not a demonstration file \(not an \.npz archive"):
         replay.main(Args(source="demos", path=notes))
+    other = tmp_path / "state.npz"
+    np.savez(other, **{".nets.actor": np.zeros(3)})
+    with pytest.raises(replay.ReplayError, match=r"state.npz is an \.npz archive but not a demonstration file"):
+        replay.main(Args(source="demos", path=other))
     existing = tmp_path / "old.rrd"
     existing.write_bytes(b"an earlier replay")
     with pytest.raises(ValueError, match=r"old.rrd already exists; pass --overwrite to replace it"):
