@@ -205,6 +205,10 @@ def plot(rows: list[dict], metrics=("eval/success_rate", "eval/return"), title: 
             # (-1, 1) with none: 1, 2 and 5 of every decade, and 0, 0.2 and 0.5 on either side of 0.
             ax.yaxis.set_major_locator(FixedLocator(SYMLOG_TICKS))
             ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+            lo, hi = ax.get_ylim()
+            if sum(lo <= t <= hi for t in SYMLOG_TICKS) < 2:  # a narrow range (-3.4 to -2.8): widen it to two ticks
+                ax.set_ylim(max((t for t in SYMLOG_TICKS if t <= lo), default=lo),
+                            min((t for t in SYMLOG_TICKS if t >= hi), default=hi))
         ax.set_xlabel("training episodes")
         ax.set_ylabel(metric + ("" if scale == "linear" else f" ({scale} axis)"))
         ax.grid(True, alpha=0.3)

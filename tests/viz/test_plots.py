@@ -94,6 +94,15 @@ def test_a_return_axis_between_minus_3_and_0_has_ticks_between_the_decades():
     assert {-2.0, -1.0} <= set(ticks)  # decades alone would label only -1 here
 
 
+def test_a_narrow_return_range_is_widened_to_two_labelled_ticks():
+    rows = [{"algo": "pwd", "seed": 0, "episodes": e, "eval/success_rate": 0.5, "eval/return": r}
+            for e, r in [(0, -3.4), (50, -3.1), (100, -2.8)]]
+    reward = plots.plot(rows).axes[1]
+    assert reward.get_ylim() == (-5.0, -2.0)  # the ticks on either side of the data
+    lo, hi = reward.get_ylim()
+    assert [t for t in reward.get_yticks() if lo <= t <= hi] == [-5.0, -2.0]
+
+
 def test_bad_folders_are_refused(tmp_path, runs):
     (tmp_path / "empty").mkdir()
     with pytest.raises(plots.NoRowsYet, match="has no metrics.jsonl"):
