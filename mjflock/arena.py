@@ -410,13 +410,15 @@ def _check(m: mujoco.MjModel, xml: str, src: str) -> Arena:
             bname = _name(m, mujoco.mjtObj.mjOBJ_BODY, b)
             raise ArenaError(f"arena {src}: obstacle body '{bname}' has joints; obstacles do not move by physics.")
         kind, size = _cross_section(m, g, z, src)
-        if np.all(np.asarray(size) <= 0):
+        is_obstacle = b != 0 and _name(m, mujoco.mjtObj.mjOBJ_BODY, b).startswith("obstacle")
+        if np.all(np.asarray(size) <= 0):  # above or below the agents' plane: rays cannot see it
+            if not is_obstacle:
+                continue  # scenery out of the plane (a ceiling, say) takes no part in the task
             gname = _name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"#{g}"
-            raise ArenaError(f"arena {src}: geom '{gname}' does not reach the agents' height (z = {z:g}), so rays "
-                             "cannot see it and agents cannot touch it; move it to that height or remove it.")
+            raise ArenaError(f"arena {src}: obstacle geom '{gname}' does not reach the agents' height (z = {z:g}), so "
+                             "rays cannot see it and agents cannot touch it; move it to that height or remove it.")
         pos = d.geom_xpos[g][:2].copy()
         yaw = _yaw_of(geom_world_quat(m, g), "geom", src) if kind == "square" else 0.0
-        is_obstacle = b != 0 and _name(m, mujoco.mjtObj.mjOBJ_BODY, b).startswith("obstacle")
         entry = (g, pos, size, yaw)
         if kind == "round":
             (rounds if is_obstacle else static_r).append(entry)

@@ -107,12 +107,13 @@ def _file_arena(path: Path) -> str:
                           "a file made by python -m training.demos.")
     try:
         with np.load(path, allow_pickle=False) as f:
-            if "metadata" not in f.files:
-                raise ReplayError(f"{path} is an .npz archive but not a demonstration file (no metadata in it; a "
-                                  "training checkpoint, say); give --path a file made by python -m training.demos.")
-            arena = json.loads(str(f["metadata"][()]))["arena"]
+            metadata = str(f["metadata"][()]) if "metadata" in f.files else None
+            arena = None if metadata is None else json.loads(metadata)["arena"]
     except (OSError, ValueError, KeyError, TypeError) as e:
         raise ReplayError(f"cannot read the arena from {path}'s metadata ({type(e).__name__}: {e}); pass --arena.") from None
+    if metadata is None:
+        raise ReplayError(f"{path} is an .npz archive but not a demonstration file (no metadata in it; a training "
+                          "checkpoint, say); give --path a file made by python -m training.demos.")
     return arena["path"] if Path(arena.get("path", "")).is_file() else arena["name"]
 
 
@@ -158,8 +159,19 @@ def replay_demos(args: Args) -> Path:
     return record.record_rollout(env, demos_trajectory(env, demos, episodes, args.layouts), args.out)
 
 
+_APPLIES = {"apf": {"episodes", "arena", "setting", "key"}, "demos": {"episodes", "arena", "path", "layouts"},
+            "run": {"episodes", "path", "seed", "key"}}
+"""The options each ``--source`` reads (besides --out and --overwrite)."""
+
+
 def main(args: Args) -> Path:
     """Write the replay that ``args`` asks for, print the command that opens it, and return its path."""
+    default = Args()
+    unused = [f.name for f in dataclasses.fields(Args) if f.name not in {"source", "out", "overwrite"}
+              and f.name not in _APPLIES[args.source] and getattr(args, f.name) != getattr(default, f.name)]
+    if unused:
+        raise ReplayError(f"--{unused[0]} does not apply to --source {args.source} (it reads "
+                          f"{', '.join('--' + a for a in sorted(_APPLIES[args.source]))}); leave it out.")
     args = dataclasses.replace(args, out=output_path(args.out, args.overwrite, (".rrd",)))
     out = {"apf": replay_apf, "demos": replay_demos, "run": replay_run}[args.source](args)
     print(f"wrote {out}; open it with:\n  rerun {out}")

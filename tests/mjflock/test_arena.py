@@ -116,13 +116,14 @@ def test_the_shipped_arena_loads():
                  r'set <option integrator="Euler"/>', id="rk4"),
     pytest.param(replace(FLOCKING, '<body name="obstacle_round0" pos="-10 6 1"',
                          '<body name="obstacle_round0" pos="-10 6 9"'),
-                 r"geom 'obstacle_round0' does not reach the agents' height \(z = 0.2\)", id="obstacle-above-plane"),
+                 r"obstacle geom 'obstacle_round0' does not reach the agents' height \(z = 0.2\)",
+                 id="obstacle-above-plane"),
 ])
 def test_broken_arena_is_refused_with_one_clear_error(xml, match):
     refused(xml, match)
 
 
-@pytest.mark.parametrize("kept", ["round", "square", "none"])
+@pytest.mark.parametrize("kept", ["round", pytest.param("square", marks=pytest.mark.slow), "none"])
 def test_an_arena_with_one_kind_of_drawn_obstacle_or_none_draws_layouts(kept):
     """Round-only (and square-only, and no obstacle bodies beside ``obstacle_area``) arenas draw their layouts."""
     xml = FLOCKING
@@ -133,6 +134,13 @@ def test_an_arena_with_one_kind_of_drawn_obstacle_or_none_draws_layouts(kept):
     counts = {"round": (5, 0), "square": (0, 5), "none": (0, 0)}[kept]
     assert (state.layout.obstacles.circle_pos.shape[0], state.layout.obstacles.box_pos.shape[0]) == counts
     assert env.step(state, np.zeros((3, 2)))[1].obs.shape == (3, env.obs_size)
+
+
+def test_scenery_out_of_the_agents_plane_is_left_out_of_the_scene():
+    ceiling = '<geom name="ceiling" type="box" pos="0 0 9" size="18 18 0.5"/>'
+    arena = mjflock.load_arena(replace(FLOCKING, "</worldbody>", ceiling + "</worldbody>"))
+    plain = mjflock.load_arena(FLOCKING)
+    np.testing.assert_array_equal(arena.static_square_pos, plain.static_square_pos)  # the walls, no ceiling
 
 
 def test_cylinder_error_says_why_and_what_to_use():

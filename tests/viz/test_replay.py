@@ -87,8 +87,12 @@ def test_bad_arguments_are_refused_before_any_work(tmp_path):
         replay.main(Args(source="demos", path=notes))
     other = tmp_path / "state.npz"
     np.savez(other, **{".nets.actor": np.zeros(3)})
-    with pytest.raises(replay.ReplayError, match=r"state.npz is an \.npz archive but not a demonstration file"):
+    with pytest.raises(replay.ReplayError, match=r"^\S+state.npz is an \.npz archive but not a demonstration file"):
         replay.main(Args(source="demos", path=other))
+    with pytest.raises(replay.ReplayError, match=r"--arena does not apply to --source run \(it reads --episodes, "):
+        replay.main(Args(source="run", path=tmp_path, arena="corridor"))
+    with pytest.raises(replay.ReplayError, match=r"--seed does not apply to --source apf"):
+        replay.main(Args(source="apf", seed=5))
     existing = tmp_path / "old.rrd"
     existing.write_bytes(b"an earlier replay")
     with pytest.raises(ValueError, match=r"old.rrd already exists; pass --overwrite to replace it"):
