@@ -190,6 +190,7 @@ def test_params_are_traced_without_recompiling(env):
     assert not np.allclose(r1, r2)
 
 
+@pytest.mark.slow  # a second env path compiled beside the first: behind the marker for CI's 15 minutes
 def test_batched_autoreset_resets_only_ended_envs_with_the_same_result(env):
     # 64 envs take the path that resets only the ended ones; the per-env function is the reference.
     num = 64
@@ -209,6 +210,7 @@ def test_batched_autoreset_resets_only_ended_envs_with_the_same_result(env):
         np.testing.assert_allclose(np.asarray(x, np.float64), np.asarray(y, np.float64), atol=1e-5)
 
 
+@pytest.mark.slow  # a second env path compiled beside the first: behind the marker for CI's 15 minutes
 def test_mass_matrix_sparse_by_default_same_trajectory_as_dense(env, jit_reset, jit_step, tmp_path):
     """MJX's default dense M costs a Cholesky and two triangular solves per step (LAPACK here, cuSOLVER on a
     GPU); the env asks for the sparse one unless the MJCF names one, and the states agree bit for bit."""
@@ -234,6 +236,7 @@ def test_mass_matrix_sparse_by_default_same_trajectory_as_dense(env, jit_reset, 
     assert solver_calls(dense)  # the check can see them
 
 
+@pytest.mark.slow  # a second env path compiled beside the first: behind the marker for CI's 15 minutes
 def test_controls_follow_the_actuators_order_and_other_actuators_keep_theirs(env, jit_reset, jit_step, tmp_path):
     """The step's controls are gathered in the actuators' order: an arena listing its motors in another order,
     or with an actuator that is no agent's (then the controls are written as before), steps as the shipped one."""

@@ -17,7 +17,8 @@ CAPACITY = 3_001  # a size no other array of the program has
 ITERATIONS = 23  # a chunk length no other dimension of the program has
 
 
-@pytest.mark.parametrize("num_envs, updates, sample_first", [(1, 1, False), (4, 2, False), (1, 1, True)])
+@pytest.mark.parametrize("num_envs, updates, sample_first", [  # the options' variants behind the marker (CI's 15 min)
+    (1, 1, False), pytest.param(4, 2, False, marks=pytest.mark.slow), pytest.param(1, 1, True, marks=pytest.mark.slow)])
 def test_online_chunk_writes_the_buffer_in_place(env, num_envs, updates, sample_first):
     """Counts copies of buffer-sized arrays in the compiled chunk (once 5 per iteration, see buffer.written_after)."""
     cfg = LearnerConfig(hidden=(8,), buffer_size=CAPACITY, num_envs=num_envs, updates_per_iteration=updates,
@@ -45,7 +46,7 @@ def test_online_chunk_writes_the_buffer_in_place(env, num_envs, updates, sample_
     assert not stacked_out, stacked_out[:3]
 
 
-@pytest.mark.parametrize("sample_first", [False, True])
+@pytest.mark.parametrize("sample_first", [False, pytest.param(True, marks=pytest.mark.slow)])  # the GPU option: slow
 def test_sample_first_leaves_the_new_transition_out_of_its_own_update(env, sample_first):
     """Two runs alike but for their env states make different transitions in one iteration.
 

@@ -5,6 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+import pytest
 
 from training.core import buffer as rb
 from training.core import optim
@@ -66,6 +67,7 @@ def test_soft_update_kept_and_dropped():
     assert _equal(optim.soft_update(t, s, jnp.bool_(False), 0.25), t)
 
 
+@pytest.mark.slow  # a compiled program's copies (a speed check, ~20 s): behind the marker for CI's 15 minutes
 def test_update_kept_or_dropped_by_a_traced_flag_adds_no_copies(env):
     """The scanned update with a traced keep flag compiles with no more parameter-sized copies than without.
 

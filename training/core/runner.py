@@ -124,9 +124,10 @@ class RunConfig:
     they share, so independent kernels run side by side. No effect on a CPU."""
     gpu_dot_merger: bool = True
     """Let XLA's dot merger join matrix products that share an operand into one (``xla_gpu_dot_merger_threshold_mb``):
-    the critic's TD pass and the actor loss's pass through it then run as one product per layer, one
-    kernel fewer each, but each waits for the other's input. ``--no-gpu-dot-merger`` keeps them apart,
-    so that under CONCURRENT they can overlap (``benchmarks/gpu_kernels.md``). No effect on a CPU."""
+    the critic's TD pass and the actor loss's pass through it then run as one product per layer (1-2
+    kernels fewer in all, compiled for an H100), but each waits for the other's input.
+    ``--no-gpu-dot-merger`` keeps them apart, so that under CONCURRENT they can overlap
+    (``benchmarks/gpu_kernels.md``). No effect on a CPU."""
     protocol: Protocol = Protocol()
     learner: LearnerConfig = LearnerConfig()
 
