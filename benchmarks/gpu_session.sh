@@ -71,7 +71,7 @@ case "$mode" in
     paper_run 170 120 6 --protocol.checkpoint-seconds 600 ${pwd_opts//,/ }
     bundle paper
     # shellcheck disable=SC2086
-    throughput 120 12 ${tput_opts//,/ }
+    throughput 100 12 ${tput_opts//,/ }
     bundle train ;;
   measure)
     [ -d "$BASELINE" ] || { echo "the baseline archive $BASELINE is missing: carry it" >&2; exit 1; }
