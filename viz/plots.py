@@ -34,6 +34,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import tyro  # noqa: E402
+from matplotlib.backend_bases import FigureCanvasBase  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.ticker import FixedLocator, FuncFormatter  # noqa: E402
 from scipy import stats  # noqa: E402
@@ -225,9 +226,8 @@ def main(args: Args) -> Path:
     if not args.runs:
         raise RunError("give at least one run folder: python -m viz.plots runs/A [runs/B ...] --out fig.png.")
     metrics = args.metrics or DEFAULT_METRICS[args.kind]
-    formats = tuple(f".{f}" for f in plt.figure().canvas.get_supported_filetypes())
-    plt.close("all")
-    out = output_path(args.out, args.overwrite, (".png", *sorted(set(formats) - {".png"})), default_suffix=".png")
+    formats = {f".{f}" for f in FigureCanvasBase.get_supported_filetypes()}
+    out = output_path(args.out, args.overwrite, (".png", *sorted(formats - {".png"})), default_suffix=".png")
     fig = plot(load_runs(args.runs, args.kind), metrics, args.title, args.bins)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=args.dpi)
