@@ -41,6 +41,7 @@ Episode ``e`` starts from ``env.reset(jax.random.split(jax.random.PRNGKey(seed),
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime
 import json
@@ -191,6 +192,39 @@ def save_demos(demos: Demos, path: str | os.PathLike, *, overwrite: bool = False
     return path
 
 
+_MAKE = "make it with `python -m training.demos`"
+
+
+@contextlib.contextmanager
+def _archive(path: Path):
+    """``np.load(path)`` of a demonstration file, opened: a missing file, one that is no .npz archive, or an
+    archive with none of a demonstration file's members is refused, and an error while reading it (in the
+    ``with`` body too) becomes one DemoError."""
+    if not path.is_file():
+        raise DemoError(f"no demonstration file at {path}; {_MAKE}.")
+    if not zipfile.is_zipfile(path):  # numpy would blame pickled data for any file that is not an archive
+        raise DemoError(f"{path} is not a demonstration file (not an .npz archive, or a truncated one); pass the path "
+                        f"of one, or if it was one, delete it and {_MAKE} again.")
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            if {"obs", "metadata"}.isdisjoint(f.files):  # another kind of .npz
+                raise DemoError(f"{path} is an .npz archive but not a demonstration file (no 'obs' or 'metadata' in "
+                                "it; a training checkpoint, say); pass a file made by python -m training.demos.")
+            yield f
+    except DemoError:
+        raise
+    except (OSError, ValueError, TypeError, EOFError, zipfile.BadZipFile, KeyError) as e:
+        raise DemoError(f"demonstration file {path} cannot be read as one ({type(e).__name__}: {e}): it is not a "
+                        f"file of `python -m training.demos`, or it is truncated; if it is ours, delete it and {_MAKE} "
+                        "again.") from None
+
+
+def read_metadata(path: str | os.PathLike) -> dict:
+    """A demonstration file's metadata (its arena, setting, counts) without its arrays; DemoError as :func:`load_demos`."""
+    with _archive(Path(path)) as f:
+        return json.loads(str(f["metadata"][()]))
+
+
 def load_demos(path: str | os.PathLike, env: mjflock.FlockEnv, params: mjflock.Params | None = None) -> Demos:
     """Read a demonstration file and check that it fits ``env`` (and ``params``, default the env's).
 
@@ -198,39 +232,22 @@ def load_demos(path: str | os.PathLike, env: mjflock.FlockEnv, params: mjflock.P
     array, has inconsistent shapes, or was made for another arena, agent count, observation size or Params.
     """
     path = Path(path)
-    make = "make it with `python -m training.demos`"
-    if not path.is_file():
-        raise DemoError(f"no demonstration file at {path}; {make}.")
-    if not zipfile.is_zipfile(path):  # numpy would blame pickled data for any file that is not an archive
-        raise DemoError(f"{path} is not a demonstration file (not an .npz archive, or a truncated one); pass the path "
-                        f"of one, or if it was one, delete it and {make} again.")
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            names = set(f.files)
-            missing = [k for k in (*_STEP_ARRAYS, *_EPISODE_ARRAYS, "metadata") if k not in names]
-            if missing and {"obs", "metadata"} <= set(missing):  # none of its arrays: another kind of .npz
-                raise DemoError(f"{path} is an .npz archive but not a demonstration file (no 'obs' or 'metadata' in "
-                                f"it; a training checkpoint, say); pass a file made by python -m training.demos.")
-            if missing:
-                raise DemoError(f"demonstration file {path} lacks array '{missing[0]}'; it is incomplete: {make} again.")
-            arrays = {k: f[k] for k in (*_STEP_ARRAYS, *_EPISODE_ARRAYS)}
-            broken = [k for k, a in arrays.items() if not isinstance(a, np.ndarray)]
-            if broken:
-                raise ValueError(f"member '{broken[0]}' is not a numpy array")
-            metadata = json.loads(str(f["metadata"][()]))
-    except DemoError:
-        raise
-    except (OSError, ValueError, TypeError, EOFError, zipfile.BadZipFile, KeyError) as e:
-        raise DemoError(f"demonstration file {path} cannot be read as one ({type(e).__name__}: {e}): it is not a "
-                        f"file of `python -m training.demos`, or it is truncated; if it is ours, delete it and {make} "
-                        "again.") from None
+    with _archive(path) as f:
+        missing = [k for k in (*_STEP_ARRAYS, *_EPISODE_ARRAYS, "metadata") if k not in f.files]
+        if missing:
+            raise DemoError(f"demonstration file {path} lacks array '{missing[0]}'; it is incomplete: {_MAKE} again.")
+        arrays = {k: f[k] for k in (*_STEP_ARRAYS, *_EPISODE_ARRAYS)}
+        broken = [k for k, a in arrays.items() if not isinstance(a, np.ndarray)]
+        if broken:
+            raise ValueError(f"member '{broken[0]}' is not a numpy array")
+        metadata = json.loads(str(f["metadata"][()]))
 
-    def refuse(problem: str, fix: str = f"{make} for this env") -> DemoError:
+    def refuse(problem: str, fix: str = f"{_MAKE} for this env") -> DemoError:
         return DemoError(f"demonstration file {path} {problem}; {fix}.")
 
     if not isinstance(metadata, dict) or metadata.get("format_version") != FORMAT_VERSION:
         version = metadata.get("format_version") if isinstance(metadata, dict) else None
-        raise refuse(f"has format version {version}, this mjflock reads version {FORMAT_VERSION}", make + " again")
+        raise refuse(f"has format version {version}, this mjflock reads version {FORMAT_VERSION}", _MAKE + " again")
     sha = metadata.get("arena", {}).get("sha256")
     if sha != env.arena.sha256:
         raise refuse(f"was made on another arena (sha256 {str(sha)[:12]}..., this env's arena "
@@ -244,20 +261,20 @@ def load_demos(path: str | os.PathLike, env: mjflock.FlockEnv, params: mjflock.P
             raise refuse(f"has '{name}' of shape {a.shape}, expected (T, {', '.join(map(str, tail))}) for "
                          f"{n} agents and observations of size {obs_size}".replace(", )", ")"))
         if a.dtype != _STEP_ARRAYS[name]:
-            raise refuse(f"has '{name}' of dtype {a.dtype}, expected {np.dtype(_STEP_ARRAYS[name])}", make + " again")
+            raise refuse(f"has '{name}' of dtype {a.dtype}, expected {np.dtype(_STEP_ARRAYS[name])}", _MAKE + " again")
     num_t = arrays["obs"].shape[0]
     if any(arrays[k].shape[0] != num_t for k in _STEP_ARRAYS):
-        raise refuse("has per-step arrays of different lengths", make + " again")
+        raise refuse("has per-step arrays of different lengths", _MAKE + " again")
     num_e = arrays["episode_start"].shape[0]
     if any(arrays[k].shape != (num_e,) or arrays[k].dtype != d for k, d in _EPISODE_ARRAYS.items()):
-        raise refuse("has per-episode arrays of different lengths or dtypes", make + " again")
+        raise refuse("has per-episode arrays of different lengths or dtypes", _MAKE + " again")
     length, start = arrays["episode_length"], arrays["episode_start"]
     if (num_e == 0 or np.any(length < 1) or int(length.sum()) != num_t
             or np.any(start != np.concatenate([[0], np.cumsum(length)[:-1]]))
             or np.any(arrays["episode"] != np.repeat(np.arange(num_e), length))):
-        raise refuse("has episode indices that do not add up to its transitions", make + " again")
+        raise refuse("has episode indices that do not add up to its transitions", _MAKE + " again")
     if metadata.get("num_transitions") != num_t or metadata.get("num_episodes") != num_e:
-        raise refuse("has metadata counts that disagree with its arrays", make + " again")
+        raise refuse("has metadata counts that disagree with its arrays", _MAKE + " again")
     want = _params_dict(env.default_params if params is None else params)
     got = metadata.get("params", {})
     for name, value in want.items():

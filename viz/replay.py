@@ -21,8 +21,6 @@ and prints the command that opens the file (``rerun x.rrd``). What each source s
 from __future__ import annotations
 
 import dataclasses
-import json
-import zipfile
 from pathlib import Path
 from typing import Literal
 
@@ -102,18 +100,15 @@ def replay_run(args: Args) -> Path:
 
 def _file_arena(path: Path) -> str:
     """The arena a demonstration file was made on (its metadata's path if that file exists, else its name)."""
-    if not zipfile.is_zipfile(path):
-        raise ReplayError(f"{path} is not a demonstration file (not an .npz archive, or a truncated one); give --path "
-                          "a file made by python -m training.demos.")
+    from training.demos import DemoError, read_metadata
+
     try:
-        with np.load(path, allow_pickle=False) as f:
-            metadata = str(f["metadata"][()]) if "metadata" in f.files else None
-            arena = None if metadata is None else json.loads(metadata)["arena"]
-    except (OSError, ValueError, KeyError, TypeError) as e:
-        raise ReplayError(f"cannot read the arena from {path}'s metadata ({type(e).__name__}: {e}); pass --arena.") from None
-    if metadata is None:
-        raise ReplayError(f"{path} is an .npz archive but not a demonstration file (no metadata in it; a training "
-                          "checkpoint, say); give --path a file made by python -m training.demos.")
+        metadata = read_metadata(path)
+    except DemoError as e:
+        raise ReplayError(str(e)) from None
+    arena = metadata.get("arena") if isinstance(metadata, dict) else None
+    if not isinstance(arena, dict) or "name" not in arena:
+        raise ReplayError(f"cannot read the arena from {path}'s metadata (no arena name in it); pass --arena.")
     return arena["path"] if Path(arena.get("path", "")).is_file() else arena["name"]
 
 
