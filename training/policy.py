@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import mjflock
 from training.core import checkpoint
 from training.core.learner import Learner
-from training.core.runner import check_arena, config_from_json
+from training.core.runner import check_arena, config_from_json, run_arena
 
 
 def load_policy(run_dir, seed: int = 0, variant: str | None = None):
@@ -25,12 +25,13 @@ def load_policy(run_dir, seed: int = 0, variant: str | None = None):
     path = run_dir / "config.json"
     if not path.exists():
         raise FileNotFoundError(f"{run_dir} is not a run folder (no config.json); pass the folder training wrote.")
-    cfg = config_from_json(json.loads(path.read_text()))
+    record = json.loads(path.read_text())
+    cfg = config_from_json(record)
     runs = [(v, cfg.seed + s) for v in cfg.variants for s in range(cfg.num_seeds)]
     variant = cfg.variants[0] if variant is None else variant
     if (variant, seed) not in runs:
         raise ValueError(f"{run_dir} holds runs {runs}, not variant {variant!r} with seed {seed}.")
-    env = mjflock.make(cfg.arena)
+    env = mjflock.make(run_arena(run_dir, record))
     check_arena(run_dir, env)
     learner = Learner(env, cfg.learner)
     from training.variants import stacked

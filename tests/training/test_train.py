@@ -5,6 +5,7 @@ import json
 import signal
 import subprocess
 import sys
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -313,6 +314,38 @@ def test_a_run_whose_arena_file_changed_is_refused_by_resume_and_load_policy(pro
                                              r"now has .+: it has changed since; restore it"):
             attempt()
     assert {p.name: p.read_bytes() for p in copy.rglob("*") if p.is_file()} == before  # nothing touched
+
+
+def test_a_relative_arena_path_is_found_from_another_folder_or_named_with_the_fix(program, uninterrupted, tmp_path,
+                                                                                monkeypatch, capsys):
+    import shutil
+
+    from training.core.cli import parse
+    from training.core.runner import run_arena
+
+    _, run_dir = uninterrupted
+    recorded = json.loads((run_dir / "config.json").read_text())["arena_path"]
+    assert recorded == str(Path(program.env.arena.path).resolve())  # the file the run was built from
+    started, elsewhere = tmp_path / "started", tmp_path / "elsewhere"
+    started.mkdir(), elsewhere.mkdir()
+    shutil.copy(recorded, started / "mine.xml")
+    record = {"arena": "mine.xml", "arena_path": str(started / "mine.xml")}
+    monkeypatch.chdir(started)
+    assert run_arena(run_dir, record) == "mine.xml"  # as given, where it was given
+    monkeypatch.chdir(elsewhere)
+    assert run_arena(run_dir, record) == str(started / "mine.xml")
+    assert "'mine.xml' is not found from" in capsys.readouterr().err
+    assert run_arena(run_dir, {"arena": "flocking"}) == "flocking"
+    (started / "mine.xml").unlink()
+    with pytest.raises(FileNotFoundError, match=r"trained on arena 'mine.xml', which is neither an arena name nor a file "
+                                                r"found from .+ nor at .+mine.xml, where it was when the run started: "
+                                                r"run the command from the folder the run started in"):
+        run_arena(run_dir, record)
+    saved = RunConfig(preset="smoke", arena="mine.xml", run_dir=str(elsewhere))
+    (elsewhere / "config.json").write_text(json.dumps(dataclasses.asdict(saved)))  # a folder from before arena_path
+    with pytest.raises(SystemExit, match=r"--resume: .+ trained on arena 'mine.xml', which is neither .+ from .+elsewhere: "
+                                         r"run the command"):
+        parse(("pwd",), ["--resume", "--run-dir", str(elsewhere)])
 
 
 def test_resume_says_which_flags_its_config_overrides(tmp_path, capsys):

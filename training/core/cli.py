@@ -9,7 +9,7 @@ from pathlib import Path
 
 import tyro
 
-from training.core.runner import PRESETS, Program, RunConfig, config_from_json
+from training.core.runner import PRESETS, Program, RunConfig, config_from_json, run_arena
 
 
 def _preset_from_argv(argv: list[str]) -> str:
@@ -42,8 +42,14 @@ def parse(variants: tuple[str, ...], argv: list[str] | None = None, description:
         path = Path(cfg.run_dir) / "config.json"
         if not path.exists():
             raise SystemExit(f"error: --resume: {path} does not exist; start the run without --resume.")
-        saved = config_from_json(json.loads(path.read_text()))
-        cfg = dataclasses.replace(saved, resume=True, run_dir=cfg.run_dir, stop_after_seconds=cfg.stop_after_seconds)
+        record = json.loads(path.read_text())
+        saved = config_from_json(record)
+        try:
+            arena = run_arena(Path(cfg.run_dir), record)
+        except FileNotFoundError as e:
+            raise SystemExit(f"error: --resume: {e}") from None
+        cfg = dataclasses.replace(saved, arena=arena, resume=True, run_dir=cfg.run_dir,
+                                  stop_after_seconds=cfg.stop_after_seconds)
         ignored = sorted({a.split("=", 1)[0] for a in argv if a.startswith("--")} - _RESUME_FLAGS)
         if ignored:
             print(f"--resume: {path} sets this run; ignoring {', '.join(ignored)} (only --run-dir and "

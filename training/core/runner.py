@@ -167,6 +167,27 @@ def config_from_json(d: dict) -> RunConfig:
     return RunConfig(**rest, protocol=p, learner=lc)
 
 
+def run_arena(run_dir: Path, record: dict) -> str:
+    """The arena to rebuild a run folder's env from (``record``: its config.json).
+
+    The arena as the run was given it, if that is a name ``mjflock.make`` knows or a file found from the
+    folder the command runs in; else, for a relative path given in another folder, the file's absolute
+    path recorded when the run started (``arena_path``). :func:`check_arena` then checks its sha256.
+    """
+    given = str(record.get("arena", "flocking"))
+    if given in mjflock.registered() or Path(given).is_file():
+        return given
+    recorded = record.get("arena_path")
+    if recorded and Path(recorded).is_file():
+        print(f"{run_dir}: its arena '{given}' is not found from {Path.cwd()}; using {recorded}, the file it "
+              "named when the run started.", file=sys.stderr)
+        return recorded
+    where = f" nor at {recorded}, where it was when the run started" if recorded else ""
+    raise FileNotFoundError(f"{run_dir} was trained on arena '{given}', which is neither an arena name nor a file "
+                            f"found from {Path.cwd()}{where}: run the command from the folder the run started in, "
+                            "restore the file, or register the name again (mjflock.register) in this process.")
+
+
 def check_arena(run_dir: Path, env) -> None:
     """Refuse ``env`` for the run folder ``run_dir`` if its arena is not the one the run was trained on.
 
@@ -320,7 +341,9 @@ class Program:
     def _make_folder(self, run_dir: Path) -> None:
         """A new run folder with its config.json."""
         run_dir.mkdir(parents=True, exist_ok=True)
+        arena_file = Path(self.env.arena.path)
         record = _to_jsonable(self.cfg) | {"algo": "+".join(self.cfg.variants), "arena_sha256": self.env.arena.sha256,
+                                           "arena_path": str(arena_file.resolve()) if arena_file.is_file() else None,
                                            "mjflock": mjflock.__version__, "jax": jax.__version__,
                                            "device": jax.devices()[0].device_kind}
         (run_dir / "config.json").write_text(json.dumps(record, indent=2))
