@@ -264,7 +264,7 @@ def test_no_gpu_dot_merger_reaches_the_compiler_options():
 
 def test_cli_help_documents_options():
     p = subprocess.run([sys.executable, "-m", "training.pwd", "--help"], capture_output=True, text=True, timeout=120)
-    assert p.returncode == 0
+    assert p.returncode == 0 and p.stdout.lstrip().startswith("usage: python -m training.pwd ")
     for flag in ("--preset", "--variants", "--num-seeds", "--resume", "--protocol.pretrain-steps", "--learner.alpha-actor"):
         assert flag in p.stdout
 

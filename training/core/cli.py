@@ -9,7 +9,7 @@ from pathlib import Path
 
 import tyro
 
-from training.core.runner import PRESETS, Program, RunConfig, config_from_json, run_arena
+from training.core.runner import PRESETS, Program, RunConfig, config_from_json, main_module, run_arena
 
 
 def _preset_from_argv(argv: list[str]) -> str:
@@ -33,9 +33,9 @@ def parse(variants: tuple[str, ...], argv: list[str] | None = None, description:
         raise SystemExit(f"error: unknown --preset {preset!r}: choose from {', '.join(PRESETS)}.")
     protocol, learner = PRESETS[preset]
     default = RunConfig(preset=preset, variants=variants, protocol=protocol, learner=learner)
-    spec = getattr(sys.modules.get("__main__"), "__spec__", None)  # usage lines say `python -m training.pwd`
+    module = main_module()  # usage lines say `python -m training.pwd`
     cfg = tyro.cli(RunConfig, default=default, args=argv, description=description,
-                   prog=f"python -m {spec.name}" if spec else None)
+                   prog=f"python -m {module}" if module else None)
     if cfg.resume:
         if cfg.run_dir is None:
             raise SystemExit("error: --resume needs --run-dir (the run folder to continue).")

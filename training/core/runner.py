@@ -167,6 +167,12 @@ def config_from_json(d: dict) -> RunConfig:
     return RunConfig(**rest, protocol=p, learner=lc)
 
 
+def main_module() -> str | None:
+    """The module run as ``python -m MODULE`` (None from a script or an interactive session): usage lines name it."""
+    spec = getattr(sys.modules.get("__main__"), "__spec__", None)
+    return spec.name if spec is not None else None
+
+
 def run_arena(run_dir: Path, record: dict) -> str:
     """The arena to rebuild a run folder's env from (``record``: its config.json).
 
@@ -287,8 +293,8 @@ class Program:
 
         ``signum``: the signal that stopped it (SIGINT, SIGTERM), or None for ``stop_after_seconds``.
         """
-        spec = getattr(sys.modules.get("__main__"), "__spec__", None)
-        module = spec.name if spec is not None and spec.name.startswith("training.") else "training.compare"
+        module = main_module()
+        module = module if module is not None and module.startswith("training.") else "training.compare"
         why = (f"stopped by {signal.Signals(signum).name}" if signum is not None
                else f"stopped after --stop-after-seconds {self.cfg.stop_after_seconds:g}")
         print(f"{why}, checkpoint saved; continue with: python -m {module} --run-dir {self.run_dir} --resume",
