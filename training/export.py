@@ -4,12 +4,13 @@ A run folder, as training writes it, holds ``config.json`` (a dict with ``"algo"
 and ``metrics.jsonl``: one JSON object per line, ``"kind": "train"`` or ``"kind": "eval"``, each with
 ``"algo"``, ``"seed"``, ``"episodes"``, ``"env_steps"`` and metrics (``"eval/success_rate"``,
 ``"loss/critic"``, ...). Evaluation rows say when they were taken in ``"point"`` (``"pretrain"``,
-``"periodic"``, ``"midterm"``, ``"final"``).
+``"episodes_<N>"``, ``"final"``). A run is one (algo, seed) pair: a program of several variants holds
+several runs of each seed.
 
     python -m training.export tensorboard RUN_DIR
     python -m training.export marl-eval RUN_DIR [RUN_DIR ...] --out results.json
 
-then ``tensorboard --logdir RUN_DIR/tensorboard`` (one TensorBoard run per seed), or hand
+then ``tensorboard --logdir RUN_DIR/tensorboard`` (one TensorBoard run per algo and seed), or hand
 ``results.json`` to marl-eval's ``data_process_pipeline``.
 """
 
@@ -23,6 +24,7 @@ from typing import Any
 
 import tyro
 
+from training.core import runfolder
 from training.core.outputs import OutputError, output_path
 
 AXES = ("seed", "episodes", "env_steps")
@@ -68,17 +70,11 @@ def read_metrics(run_dir: str | os.PathLike) -> list[tuple[int, dict[str, Any]]]
 
 
 def read_config(run_dir: str | os.PathLike) -> dict[str, Any]:
-    """``run_dir/config.json`` as a dict; :class:`ExportError` if it is missing or not a JSON object."""
-    path = Path(run_dir) / "config.json"
-    if not path.is_file():
-        raise ExportError(f"{run_dir} has no config.json: pass a run folder that training wrote.")
+    """``run_dir/config.json`` as a dict (``runfolder.read_config``), its errors as :class:`ExportError`."""
     try:
-        config = json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise ExportError(f"{path}: not valid JSON ({e.msg} at line {e.lineno}).") from None
-    if not isinstance(config, dict):
-        raise ExportError(f"{path}: expected a JSON object, got {type(config).__name__}.")
-    return config
+        return runfolder.read_config(run_dir)
+    except runfolder.RunFolderError as e:
+        raise ExportError(str(e)) from None
 
 
 def _step(row: dict[str, Any]) -> int:
@@ -95,39 +91,54 @@ def _scalars(row: dict[str, Any]) -> Iterable[tuple[str, float]]:
         yield (key if "/" in key else f"{row['kind']}/{key}"), float(value)
 
 
-def _by_seed(rows: list[tuple[int, dict]]) -> dict[int, list[tuple[int, dict]]]:
-    groups: dict[int, list[tuple[int, dict]]] = {}
+def _by_run(rows: list[tuple[int, dict]], config: dict, path) -> dict[tuple[str, int], list[tuple[int, dict]]]:
+    """Rows grouped by run: (algo, seed), the algo from each row, else from config.json (older folders)."""
+    groups: dict[tuple[str, int], list[tuple[int, dict]]] = {}
     for lineno, row in rows:
-        groups.setdefault(row["seed"], []).append((lineno, row))
+        algo = row.get("algo", config.get("algo"))
+        if not isinstance(algo, str) or not algo:
+            raise ExportError(f"{path}, line {lineno}: the row has no \"algo\", and config.json names none.")
+        groups.setdefault((algo, row["seed"]), []).append((lineno, row))
     return groups
 
 
 def write_tensorboard(run_dir: str | os.PathLike) -> Path:
     """Write ``run_dir/metrics.jsonl`` as TensorBoard event files; returns ``run_dir/tensorboard``.
 
-    One TensorBoard run per seed (``tensorboard/seed<k>/``), so seeds overlay on one chart. Every
-    numeric key of a row except :data:`AXES` becomes a scalar (a list of numbers, e.g. one per evaluation
-    episode, its mean): namespaced keys keep their name as tag (``eval/success_rate``), bare ones are
-    prefixed with the row's kind (``train/sps``); strings and booleans are left out. The step is the
-    row's ``env_steps``, or its ``episodes`` where it has none. Event files a previous export left in a
-    seed's folder are replaced, so exporting again after more training gives no duplicate points.
+    One TensorBoard run per run (``tensorboard/<algo>-seed<k>/``), so seeds and variants overlay on one
+    chart. Every numeric key of a row except :data:`AXES` becomes a scalar (a list of numbers, e.g. one
+    per evaluation episode, its mean): namespaced keys keep their name as tag (``eval/success_rate``),
+    bare ones are prefixed with the row's kind (``train/sps``); strings and booleans are left out. The
+    step is the row's ``env_steps``, or its ``episodes`` where it has none; pretraining rows (``"phase":
+    "pretrain"``, before any env step) are tagged ``pretrain/<tag>`` on their ``pretrain_steps`` instead.
+    Event files a previous export left in a run's folder are replaced, so exporting again after more
+    training gives no duplicate points.
     """
-    try:
-        from tensorboardX import SummaryWriter
-    except ImportError as e:
-        raise ImportError("write_tensorboard needs tensorboardX: pip install 'mjflock[tensorboard]'.") from e
+    SummaryWriter = _summary_writer()
     rows = read_metrics(run_dir)
+    config = read_config(run_dir) if (Path(run_dir) / "config.json").is_file() else {}
     out = Path(run_dir) / "tensorboard"
-    for seed, seed_rows in _by_seed(rows).items():
-        logdir = out / f"seed{seed}"
+    for (algo, seed), run_rows in _by_run(rows, config, Path(run_dir) / "metrics.jsonl").items():
+        logdir = out / f"{algo}-seed{seed}"
         for old in logdir.glob("events.out.tfevents.*"):
             old.unlink()
         with SummaryWriter(str(logdir)) as writer:
-            for _, row in seed_rows:
-                step = _step(row)
+            for _, row in run_rows:
+                pretrain = row.get("phase") == "pretrain" and _is_number(row.get("pretrain_steps"))
+                step = int(row["pretrain_steps"]) if pretrain else _step(row)
                 for tag, value in _scalars(row):
-                    writer.add_scalar(tag, value, step)
+                    writer.add_scalar(f"pretrain/{tag}" if pretrain else tag, value, step)
     return out
+
+
+def _summary_writer():
+    """tensorboardX's SummaryWriter, or an :class:`ExportError` saying how to install it."""
+    try:
+        from tensorboardX import SummaryWriter
+    except ImportError:
+        raise ExportError("TensorBoard files need tensorboardX, which is not installed: "
+                          "pip install 'mjflock[tensorboard]' (or pip install tensorboardX).") from None
+    return SummaryWriter
 
 
 def _marl_metrics(row: dict[str, Any], where: str) -> dict[str, list[float]]:
@@ -173,14 +184,14 @@ def export_marl_eval(run_dirs: Sequence[str | os.PathLike], out_path: str | os.P
         evals = [(n, r) for n, r in read_metrics(run_dir) if r["kind"] == "eval"]
         if not evals:
             raise ExportError(f"{path} has no evaluation rows (\"kind\": \"eval\"): nothing to export.")
-        for seed, rows in _by_seed(evals).items():
-            algo = rows[0][1].get("algo", config.get("algo"))
-            if not isinstance(algo, str) or not algo:
-                raise ExportError(f"{path}: seed {seed} has no \"algo\" in its rows or in config.json.")
+        for (algo, seed), rows in _by_run(evals, config, path).items():
             finals = [n for n, r in rows if r.get("point") == "final"]
-            if len(finals) != 1:
-                raise ExportError(f"{path}: seed {seed} has {len(finals)} evaluation rows with \"point\": \"final\" "
-                                  f"(lines {finals}); marl-eval's absolute metrics need exactly one: export finished runs.")
+            if not finals:
+                raise ExportError(f"{path}: {algo} seed {seed} has no evaluation row with \"point\": \"final\", "
+                                  "which marl-eval's absolute metrics need: export finished runs.")
+            if len(finals) > 1:
+                raise ExportError(f"{path}: {algo} seed {seed} has {len(finals)} evaluation rows with \"point\": "
+                                  f"\"final\" (lines {finals}); keep one (a run folder holds each run once).")
             key = (task, algo, seed)
             if key in origin:
                 raise ExportError(f"{algo} seed {seed} on {task} appears in both {origin[key]} and {run_dir}: "
@@ -202,7 +213,7 @@ def export_marl_eval(run_dirs: Sequence[str | os.PathLike], out_path: str | os.P
 
 
 def _cli_tensorboard(run_dir: tyro.conf.Positional[Path]) -> None:
-    """Write RUN_DIR/tensorboard/seed<k>/ event files from RUN_DIR/metrics.jsonl."""
+    """Write RUN_DIR/tensorboard/<algo>-seed<k>/ event files from RUN_DIR/metrics.jsonl."""
     out = write_tensorboard(run_dir)
     print(f"wrote {out}; view it with: tensorboard --logdir {out}")
 

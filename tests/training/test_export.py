@@ -22,15 +22,20 @@ def _train(seed, env_steps, ret, algo="pwd"):
             "charts/episode_return": ret, "loss/critic": 0.5, "loss/actor": -1.0, "sps": 1000}
 
 
-def _run(path, algo="pwd", arena="assets/flocking.xml", seeds=(0, 1), final=True):
+def _run(path, algo="pwd", arena="assets/flocking.xml", seeds=(0, 1), final=True, algos=None):
+    """A run folder; ``algos``: the variants of one program (its rows interleaved, as training writes them)."""
     path.mkdir()
-    (path / "config.json").write_text(json.dumps({"algo": algo, "arena": arena}))
+    algos = algos or (algo,)
+    (path / "config.json").write_text(json.dumps({"algo": "+".join(algos), "arena": arena}))
     rows = []
     for s in seeds:
-        rows += [_eval(s, 0, "pretrain", 0.1 + s, -3.0, algo), _train(s, 100, -2.5, algo), _train(s, 200, -2.0, algo),
-                 _eval(s, 200, "periodic", 0.5 + s, [-1.5, -0.5], algo)]
-        if final:
-            rows.append(_eval(s, 300, "final", 0.9 + s, -0.25, algo))
+        for k, a in enumerate(algos):
+            rows += [{"kind": "train", "algo": a, "seed": s, "episodes": 0, "env_steps": 0, "pretrain_steps": 50 * i,
+                      "phase": "pretrain", "loss/bc": 1.0 / i} for i in (1, 2)]
+            rows += [_eval(s, 0, "pretrain", 0.1 + s + k, -3.0, a), _train(s, 100, -2.5, a), _train(s, 200, -2.0, a),
+                     _eval(s, 200, "episodes_4", 0.5 + s + k, [-1.5, -0.5], a)]
+            if final:
+                rows.append(_eval(s, 300, "final", 0.9 + s + k, -0.25, a))
     (path / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     return path
 
@@ -54,21 +59,36 @@ def _read_scalars(logdir):
     return len(files), dict(scalars)
 
 
-def test_tensorboard_one_run_per_seed_read_back(tmp_path):
-    run = _run(tmp_path / "run")
+def test_tensorboard_one_run_per_algo_and_seed_read_back(tmp_path):
+    run = _run(tmp_path / "run", algos=("pwd", "maddpg"))
     out = write_tensorboard(run)
-    assert out == run / "tensorboard" and sorted(p.name for p in out.iterdir()) == ["seed0", "seed1"]
-    n_files, scalars = _read_scalars(out / "seed1")
+    assert out == run / "tensorboard"
+    assert sorted(p.name for p in out.iterdir()) == ["maddpg-seed0", "maddpg-seed1", "pwd-seed0", "pwd-seed1"]
+    assert _read_scalars(out / "maddpg-seed1")[1]["eval/success_rate"][0] == (0, pytest.approx(2.1))
+    n_files, scalars = _read_scalars(out / "pwd-seed1")
     assert n_files == 1
+    assert scalars["pretrain/loss/bc"] == [(50, 1.0), (100, 0.5)], "pretraining rows on their own step axis"
+    assert "loss/bc" not in scalars
     assert scalars["eval/success_rate"] == [(0, pytest.approx(1.1)), (200, pytest.approx(1.5)), (300, pytest.approx(1.9))]
     assert scalars["charts/episode_return"] == [(100, -2.5), (200, -2.0)]
     assert scalars["train/sps"] == [(100, 1000.0), (200, 1000.0)]
     assert scalars["eval/return"] == [(0, -3.0), (200, -1.0), (300, -0.25)], "a list is logged as its mean"
     assert not {"seed", "episodes", "env_steps", "train/seed", "eval/point"} & set(scalars)
-    (earlier,) = (out / "seed1").glob("events.out.tfevents.*")
+    (earlier,) = (out / "pwd-seed1").glob("events.out.tfevents.*")
     earlier.rename(earlier.with_name("events.out.tfevents.1000000000.earlier-export"))
     write_tensorboard(run)
-    assert _read_scalars(out / "seed1") == (n_files, scalars), "a second export must replace, not append"
+    assert _read_scalars(out / "pwd-seed1") == (n_files, scalars), "a second export must replace, not append"
+
+
+def test_without_tensorboardx_the_export_says_what_to_install(tmp_path, monkeypatch):
+    import sys
+
+    run = _run(tmp_path / "run")
+    monkeypatch.setitem(sys.modules, "tensorboardX", None)  # import fails as if it were not installed
+    with pytest.raises(SystemExit, match=r"error: TensorBoard files need tensorboardX, which is not installed: "
+                                         r"pip install 'mjflock\[tensorboard\]'"):
+        main(["tensorboard", str(run)])
+    assert not (run / "tensorboard").exists()
 
 
 def test_marl_eval_layout(tmp_path):
@@ -87,6 +107,11 @@ def test_marl_eval_layout(tmp_path):
                                          "length": [47.0], "force": [50.0]}
     named = export_marl_eval(runs[:1], tmp_path / "named.json", env_name="env", task_name="wide")
     assert list(named["env"]) == ["wide"]
+    program = export_marl_eval([_run(tmp_path / "program", algos=("pwd", "svl"))], tmp_path / "program.json")
+    tasks = program["mjflock"]["flocking"]
+    assert sorted(tasks) == ["pwd", "svl"] and sorted(tasks["svl"]) == ["seed_0", "seed_1"]
+    assert tasks["svl"]["seed_1"]["absolute_metrics"]["success_rate"] == [pytest.approx(2.9)]
+    assert tasks["pwd"]["seed_1"]["absolute_metrics"]["success_rate"] == [pytest.approx(1.9)]
 
 
 def test_corrupt_line_is_refused_with_its_number(tmp_path):
@@ -109,7 +134,7 @@ def test_refuses_what_it_cannot_export(tmp_path):
     with pytest.raises(ExportError, match="has no metrics.jsonl"):
         write_tensorboard(tmp_path / "empty")
     unfinished = _run(tmp_path / "unfinished", final=False)
-    with pytest.raises(ExportError, match="seed 0 has 0 evaluation rows with \"point\": \"final\""):
+    with pytest.raises(ExportError, match="pwd seed 0 has no evaluation row with \"point\": \"final\""):
         export_marl_eval([unfinished], tmp_path / "x.json")
     done = _run(tmp_path / "done")
     with pytest.raises(ExportError, match="pwd seed 0 on flocking appears in both"):
@@ -119,7 +144,7 @@ def test_refuses_what_it_cannot_export(tmp_path):
 def test_cli(tmp_path, capsys):
     run = _run(tmp_path / "run")
     main(["tensorboard", str(run)])
-    assert (run / "tensorboard" / "seed0").is_dir()
+    assert (run / "tensorboard" / "pwd-seed0").is_dir()
     main(["marl-eval", str(run), "--out", str(tmp_path / "r.json")])
     assert "2 runs" in capsys.readouterr().out
     assert "seed_1" in json.loads((tmp_path / "r.json").read_text())["mjflock"]["flocking"]["pwd"]
