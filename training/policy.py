@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import jax
@@ -11,6 +10,7 @@ import jax.numpy as jnp
 import mjflock
 from training.core import checkpoint
 from training.core.learner import Learner
+from training.core.runfolder import read_config
 from training.core.runner import check_arena, config_from_json, run_arena
 
 
@@ -25,8 +25,8 @@ def load_policy(run_dir, seed: int = 0, variant: str | None = None):
     path = run_dir / "config.json"
     if not path.exists():
         raise FileNotFoundError(f"{run_dir} is not a run folder (no config.json); pass the folder training wrote.")
-    record = json.loads(path.read_text())
-    cfg = config_from_json(record)
+    record = read_config(run_dir)
+    cfg = config_from_json(record, str(path))
     runs = [(v, cfg.seed + s) for v in cfg.variants for s in range(cfg.num_seeds)]
     variant = cfg.variants[0] if variant is None else variant
     if (variant, seed) not in runs:

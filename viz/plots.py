@@ -40,6 +40,7 @@ from matplotlib.ticker import FixedLocator, FuncFormatter  # noqa: E402
 from scipy import stats  # noqa: E402
 
 from training.core.outputs import OutputError, output_path  # noqa: E402
+from training.core.runfolder import RunFolderError, read_config  # noqa: E402
 
 SCALES = {"eval/success_rate": "fifth-root", "eval/return": "symlog", "charts/success_rate": "fifth-root",
           "charts/episode_return": "symlog"}
@@ -102,7 +103,10 @@ def load_runs(runs, kind: str = "eval") -> list[dict]:
             raise NoRowsYet(f"run folder '{run}' has no metrics.jsonl; give folders that training wrote "
                            "(each holds config.json and metrics.jsonl).")
         config = run / "config.json"
-        default_algo = json.loads(config.read_text()).get("algo") if config.is_file() else None
+        try:
+            default_algo = read_config(run).get("algo") if config.is_file() else None
+        except RunFolderError as e:
+            raise RunError(str(e)) from None
         for number, line in enumerate(metrics.read_text().splitlines(), 1):
             if not line.strip():
                 continue

@@ -40,6 +40,7 @@ def test_every_method_runs_and_evaluates(program, uninterrupted):
         assert ((v, "pretrain") in points) == (VARIANTS[v].pretrain > 0)
     rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
     assert {r["kind"] for r in rows} == {"train", "eval"}
+    assert {r["algo"] for r in rows if r.get("phase") == "pretrain"} == {v for v, s in VARIANTS.items() if s.pretrain}
     assert all(r["episodes"] >= 24 for r in rows if r.get("point") == "final")
     cfg = json.loads((run_dir / "config.json").read_text())
     assert cfg["variants"] == list(VARIANTS) and cfg["preset"] == "smoke"
@@ -150,11 +151,24 @@ def test_a_run_refused_while_setting_up_leaves_no_folder(program, tmp_path):
     assert not_demos.read_text() == '{"a": 1}'  # the user's file is left as it was
 
 
-def test_tensorboard_option_writes_event_files(program, uninterrupted, tmp_path):
+def test_tensorboard_option_and_every_evaluation_on_the_same_episodes(program, uninterrupted, tmp_path):
+    """One more run of the program (the compiled functions shared): --tensorboard writes event files, and
+    every evaluation, of every run and at every point, is given the same key (the same episodes)."""
     _, run_dir = uninterrupted
     assert not (run_dir / "tensorboard").exists()  # off by default
-    program.with_changes(run_dir=str(tmp_path / "tb"), tensorboard=True).run()
+    second = program.with_changes(run_dir=str(tmp_path / "tb"), tensorboard=True)
+    keys = []
+
+    def evaluate(ts, key, num_episodes):
+        keys.append(np.asarray(jax.random.key_data(key)))
+        return program.programs.evaluate(ts, key, num_episodes)
+
+    second.programs = second.programs._replace(evaluate=evaluate)
+    second.run()
     assert any((tmp_path / "tb" / "tensorboard").rglob("events.out.tfevents.*"))
+    points = {json.loads(line).get("point") for line in (tmp_path / "tb" / "metrics.jsonl").read_text().splitlines()}
+    assert len(keys) >= 3 and {"pretrain", "episodes_12", "final"} <= points
+    assert all(np.array_equal(k, keys[0]) for k in keys)
 
 
 def test_run_folder_is_never_overwritten(program, uninterrupted):
@@ -361,6 +375,46 @@ def test_resume_says_which_flags_its_config_overrides(tmp_path, capsys):
     assert "ignoring --num-seeds, --preset" in capsys.readouterr().err
     parse(("pwd",), ["--resume", "--run-dir", str(run_dir)])
     assert "ignoring" not in capsys.readouterr().err
+
+
+def test_resume_refuses_a_broken_config_json_and_a_file_as_run_folder_in_one_sentence(program, tmp_path):
+    from training.core.cli import parse
+
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    saved = dataclasses.asdict(RunConfig(preset="smoke", run_dir=str(run_dir)))
+    for text, message in [
+        ('{"preset": "smoke", ', r"config.json is not valid JSON \(.+\): it is the run's settings, .+ restore it"),
+        ("[1, 2]", r"config.json: expected a JSON object of the run's settings, got list"),
+        (json.dumps(saved | {"protocol": saved["protocol"] | {"warmup": 3}, "mjflock": "9.9"}),
+         r"holds settings this mjflock does not know: protocol.warmup. It was written by mjflock 9.9; continue it "
+         r"with that version"),
+    ]:
+        (run_dir / "config.json").write_text(text)
+        with pytest.raises(SystemExit, match=r"^error: --resume: .*" + message):
+            parse(("pwd",), ["--resume", "--run-dir", str(run_dir)])
+        assert (run_dir / "config.json").read_text() == text
+    a_file = tmp_path / "notes.txt"
+    a_file.write_text("mine")
+    with pytest.raises(FileExistsError, match=r"--run-dir .+notes.txt is a file, not a folder; choose another"):
+        program.with_changes(run_dir=str(a_file)).run()
+    assert a_file.read_text() == "mine"
+
+
+def test_a_diverged_run_leaves_its_metric_empty_and_the_others_summarized(program, tmp_path, capsys):
+    from training.core.evaluate import METRICS
+
+    p = program.with_changes(run_dir=str(tmp_path))
+    p.run_dir = tmp_path
+    rows = [{"algo": "pwd", "point": "final", "seed": s, "episodes": 24}
+            | {f"eval/{m}": None if (s, m) == (1, "return") else 0.25 * (s + 1) for m in METRICS} for s in (0, 1)]
+    out = p.summarize(rows)
+    (entry,) = out["entries"]
+    assert entry["return"] == {"mean": None, "ci95": [None, None], "per_seed": [0.25, None]}
+    assert entry["success_rate"]["mean"] == pytest.approx(0.375)
+    assert "not finite" in (tmp_path / "results.md").read_text()
+    assert json.loads((tmp_path / "eval.json").read_text())["table"][0]["return"]["mean"] is None
+    assert "pwd at final: eval/return is not finite for seed(s) [1]" in capsys.readouterr().err
 
 
 def test_a_chunk_without_ended_episodes_has_no_episode_statistics(program, tmp_path):

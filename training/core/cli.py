@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 import sys
 from pathlib import Path
 
 import tyro
 
+from training.core.runfolder import read_config
 from training.core.runner import PRESETS, Program, RunConfig, config_from_json, main_module, run_arena
 
 
@@ -42,11 +42,11 @@ def parse(variants: tuple[str, ...], argv: list[str] | None = None, description:
         path = Path(cfg.run_dir) / "config.json"
         if not path.exists():
             raise SystemExit(f"error: --resume: {path} does not exist; start the run without --resume.")
-        record = json.loads(path.read_text())
-        saved = config_from_json(record)
         try:
+            record = read_config(cfg.run_dir)
+            saved = config_from_json(record, str(path))
             arena = run_arena(Path(cfg.run_dir), record)
-        except FileNotFoundError as e:
+        except (FileNotFoundError, ValueError) as e:
             raise SystemExit(f"error: --resume: {e}") from None
         cfg = dataclasses.replace(saved, arena=arena, resume=True, run_dir=cfg.run_dir,
                                   stop_after_seconds=cfg.stop_after_seconds)

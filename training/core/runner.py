@@ -40,6 +40,7 @@ from training.core import buffer as rb
 from training.core import checkpoint
 from training.core.evaluate import METRICS
 from training.core.learner import Learner, LearnerConfig
+from training.core.runfolder import read_config
 
 
 @dataclasses.dataclass(frozen=True)
@@ -55,7 +56,7 @@ class Protocol:
     eval_episodes: int = 2_500
     """Noise-free episodes per evaluation."""
     eval_seed: int = 12_345
-    """Seed of the evaluation layouts: every run is scored on the same episodes."""
+    """Seed of the evaluation layouts: every evaluation of every run plays the same episodes."""
     demo_setting: str = "standard"
     """APF setting of the demonstrations: standard (0.80) or worse (0.72)."""
     demo_episodes: int = 3_000
@@ -158,13 +159,30 @@ def _to_jsonable(x):
     return x
 
 
-def config_from_json(d: dict) -> RunConfig:
-    """Rebuild a :class:`RunConfig` from config.json."""
-    p = Protocol(**{k: tuple(v) if isinstance(v, list) else v for k, v in d["protocol"].items()})
-    lc = LearnerConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d["learner"].items()})
+def config_from_json(d: dict, where: str = "config.json") -> RunConfig:
+    """Rebuild a :class:`RunConfig` from config.json (``where``: the file, for the error).
+
+    Settings this version does not know, or values it refuses, raise one ``ValueError`` naming them.
+    """
+    def fields(cls, values, prefix=""):
+        if not isinstance(values, dict):
+            raise ValueError(f"{where}: '{prefix.rstrip('.') or 'the file'}' must be a JSON object of settings.")
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"{where} holds settings this mjflock does not know: "
+                             f"{', '.join(prefix + k for k in unknown)}. It was written by mjflock "
+                             f"{d.get('mjflock', '(unknown version)')}; continue it with that version.")
+        return {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
+
     names = {f.name for f in dataclasses.fields(RunConfig)} - {"protocol", "learner"}
     rest = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k in names}
-    return RunConfig(**rest, protocol=p, learner=lc)
+    try:
+        p = Protocol(**fields(Protocol, d.get("protocol", {}), "protocol."))
+        lc = LearnerConfig(**fields(LearnerConfig, d.get("learner", {}), "learner."))
+        return RunConfig(**rest, protocol=p, learner=lc)
+    except TypeError as e:  # a value of the wrong shape (a number where a list belongs, say)
+        raise ValueError(f"{where}: a setting has a value of the wrong kind ({e}); restore the file.") from None
 
 
 def main_module() -> str | None:
@@ -200,7 +218,7 @@ def check_arena(run_dir: Path, env) -> None:
     The folder's config.json names the arena as it was given (a path, or a name) and records its sha256
     (folders before that record pass unchecked).
     """
-    record = json.loads((Path(run_dir) / "config.json").read_text())
+    record = read_config(run_dir)
     saved = record.get("arena_sha256")
     if saved is not None and saved != env.arena.sha256:
         raise ValueError(f"{run_dir} was trained on arena '{record.get('arena')}' with sha256 {saved[:12]}..., but that "
@@ -334,6 +352,8 @@ class Program:
             run_dir = Path("runs") / f"{'+'.join(cfg.variants)}-{cfg.preset}-{stamp}"
         else:
             run_dir = Path(cfg.run_dir)
+        if run_dir.exists() and not run_dir.is_dir():
+            raise FileExistsError(f"--run-dir {run_dir} is a file, not a folder; choose another --run-dir.")
         if cfg.resume:
             if not (run_dir / "config.json").exists():
                 raise FileNotFoundError(f"--resume: {run_dir} holds no config.json; start it without --resume.")
@@ -389,6 +409,10 @@ class Program:
 
         cfg, p = self.cfg, self.cfg.protocol
         t_start = time.time()
+        if cfg.tensorboard:  # refused now rather than after the whole run
+            from training.export import _summary_writer
+
+            _summary_writer()
         self.run_dir = self._folder()
         demos = self._demos()  # before the folder is made: a run refused here leaves no folder behind
         if not cfg.resume:
@@ -431,15 +455,21 @@ class Program:
                 return True
             return cfg.stop_after_seconds is not None and time.time() - t_start > cfg.stop_after_seconds
 
+        # Every evaluation of every run plays the same episodes (common layouts: what differs between two
+        # numbers is the policy). fold_in 0: the key the first evaluation always had, so a run's numbers
+        # after pretraining are those of earlier versions; later points used to fold in how many rows came
+        # before, which gave runs of one program other episodes at the same point.
+        eval_key = jax.random.fold_in(jax.random.PRNGKey(p.eval_seed), 0)
+
         def evaluate(point_name, mask=None):
-            k = jax.random.fold_in(jax.random.PRNGKey(p.eval_seed), len(host["evals"]))
-            res = self.programs.evaluate(ts, k, p.eval_episodes)
+            res = self.programs.evaluate(ts, eval_key, p.eval_episodes)
             rows = self._rows("eval", ts, {f"eval/{m}": res[m] for m in METRICS}, {"point": point_name}, mask)
             self._write_rows(rows)
             host["evals"].extend(rows)
 
         with _Signals() as signals:  # Ctrl-C or SIGTERM: stop at the next chunk boundary, with a checkpoint
             if host["phase"] == "pretrain":
+                pretrains = [VARIANTS[v].pretrain > 0 for v, _ in self.runs]  # the others get no pretraining rows
                 if self.any_pretrain:
                     done = int(jax.device_get(ts.pretrain_steps).max())
                     # ``initial``: a resumed run's bar starts where it stopped, and its rate counts this command only.
@@ -449,7 +479,7 @@ class Program:
                         ts, met = self.programs.pretrain(ts, demos, n)
                         done += n
                         bar.update(n)
-                        self._write_rows(self._rows("train", ts, met, {"phase": "pretrain"} | wall()))
+                        self._write_rows(self._rows("train", ts, met, {"phase": "pretrain"} | wall(), pretrains))
                         if time.time() - last_ckpt > p.checkpoint_seconds:
                             save()
                         if stop_now():
@@ -457,7 +487,7 @@ class Program:
                             bar.close()
                             return self._stopped(signals.received)
                     bar.close()
-                    evaluate("pretrain", [VARIANTS[v].pretrain > 0 for v, _ in self.runs])
+                    evaluate("pretrain", pretrains)
                 host["phase"] = "online"
                 save()
 
@@ -545,15 +575,22 @@ class Program:
                      "episodes": [r["episodes"] for r in rows]}
             for m in METRICS:
                 vals = [r[f"eval/{m}"] for r in rows]
+                if any(v is None for v in vals):  # not finite (written as null): a run that diverged
+                    broken = [r["seed"] for r in rows if r[f"eval/{m}"] is None]
+                    print(f"warning: {algo} at {point}: eval/{m} is not finite for seed(s) {broken} (diverged?); "
+                          "its mean and interval are left empty", file=sys.stderr)
+                    entry[m] = {"mean": None, "ci95": [None, None], "per_seed": vals}
+                    continue
                 lo, hi = bootstrap_ci(vals)
                 entry[m] = {"mean": float(np.mean(vals)), "ci95": [lo, hi], "per_seed": vals}
             out.append(entry)
         lines = [f"| algorithm | point | seeds | {' | '.join(METRICS)} |", "|" + " --- |" * (3 + len(METRICS))]
         for e in out:
             if len(e["seeds"]) == 1:  # one seed has no interval to show
-                cells = [f"{e[m]['mean']:.3f}" for m in METRICS]
+                cells = [f"{e[m]['mean']:.3f}" if e[m]["mean"] is not None else "not finite" for m in METRICS]
             else:
-                cells = [f"{e[m]['mean']:.3f} [{e[m]['ci95'][0]:.3f}, {e[m]['ci95'][1]:.3f}]" for m in METRICS]
+                cells = [f"{e[m]['mean']:.3f} [{e[m]['ci95'][0]:.3f}, {e[m]['ci95'][1]:.3f}]"
+                         if e[m]["mean"] is not None else "not finite" for m in METRICS]
             lines.append(f"| {e['algo']} | {e['point']} | {len(e['seeds'])} | {' | '.join(cells)} |")
         lines.append("\nEach cell: the mean over seeds [its 95% bootstrap interval]; one seed, its number alone.")
         text = "\n".join(lines)
