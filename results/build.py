@@ -22,12 +22,10 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-from training.core.runner import bootstrap_ci  # noqa: E402
+from training.core.runner import summary_cell  # noqa: E402
 from viz.plots import NoRowsYet, RunError, load_runs, plot  # noqa: E402
 
 BINS = 40
@@ -78,11 +76,6 @@ def online_rows(program_dir: Path) -> list[dict]:
     return kept
 
 
-def cell(values: list[float]) -> str:
-    lo, hi = bootstrap_ci(values)
-    return f"{np.mean(values):.3f} [{lo:.3f}, {hi:.3f}]"
-
-
 def summary(rows: list[dict]) -> dict[tuple[str, str], list[dict]]:
     out: dict[tuple[str, str], list[dict]] = {}
     for r in rows:
@@ -99,7 +92,7 @@ def table(rows: list[dict], points: list[str], paper: bool) -> list[str]:
             rs = groups.get((algo, point))
             if not rs:
                 continue
-            cells = [cell([r[f"eval/{m}"] for r in rs]) for m in METRICS]
+            cells = [summary_cell([r[f"eval/{m}"] for r in rs]) for m in METRICS]
             extra = f" {PAPER[algo][0]:.3f} / {PAPER[algo][1]:.3f} |" if paper and algo in PAPER else (" |" if paper else "")
             lines.append(f"| {NAMES[algo]} | {point} | {len(rs)} | " + " | ".join(cells) + " |" + extra)
     return lines
@@ -131,6 +124,7 @@ def main(argv: list[str] | None = None) -> int:
         lines.append("")
     for name, rows in by_program.items():
         if not rows:
+            print(f"{raw / name}: no evaluation rows yet, left out of the tables", file=sys.stderr)
             continue
         points = list(dict.fromkeys(r["point"] for r in rows))
         lines += [f"## Program `{name}`", "", *table(rows, points, paper=(name == "main")), ""]

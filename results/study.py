@@ -68,7 +68,7 @@ def copy_raw(name: str, run_dir: Path, raw_root: Path) -> None:
 
 
 def apf_row(raw_root: Path, episodes: int = 2500) -> None:
-    """The APF demonstrator's row: both settings on the runner's first evaluation episodes."""
+    """The APF demonstrator's row: both settings on the episodes every evaluation of the runner plays."""
     import jax
 
     import mjflock
@@ -86,9 +86,12 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--programs", nargs="+", default=list(PROGRAMS), choices=list(PROGRAMS))
     ap.add_argument("--preset", default="paper", choices=["paper", "cpu", "smoke"],
-                    help="the schedule of new programs: paper (the paper's protocol) or cpu (the CPU default's)")
+                    help="the schedule of new programs: paper (the paper's protocol), cpu (the CPU default's) or smoke "
+                         "(seconds, for trying the script)")
     ap.add_argument("--seeds", type=int, default=10, help="seeds per variant (the paper: 3)")
-    ap.add_argument("--budget-seconds", type=float, default=540.0, help="wall time this command may use")
+    ap.add_argument("--budget-seconds", type=float, default=540.0,
+                    help="wall time of training this command may use: each program checks it at its chunk boundaries, "
+                         "after its demonstrations and compiles, so a command can run a minute or two past it")
     ap.add_argument("--runs-dir", type=Path, default=HERE / "runs", help="run folders (checkpoints)")
     ap.add_argument("--raw-dir", type=Path, default=HERE / "raw", help="where the raw numbers are copied")
     ap.add_argument("--list", action="store_true", help="print each program's state and command, run nothing")
@@ -104,7 +107,8 @@ def main(argv: list[str] | None = None) -> int:
         left = args.budget_seconds - (time.monotonic() - t0)
         cmd = command(name, run_dir, args.seeds, left, args.extra, args.preset)
         if args.list:
-            print(f"{name}: {state(run_dir)}: {shlex.join(cmd)}")
+            done = state(run_dir) == "finished"
+            print(f"{name}: finished ({run_dir / 'results.md'})" if done else f"{name}: {state(run_dir)}: {shlex.join(cmd)}")
             continue
         if state(run_dir) == "finished":
             copy_raw(name, run_dir, args.raw_dir)

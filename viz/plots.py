@@ -189,9 +189,13 @@ def plot(rows: list[dict], metrics=("eval/success_rate", "eval/return"), title: 
     algos = sorted({row["algo"] for row in rows})
     for ax, metric in zip(axes[0], metrics, strict=True):
         data = curves(rows, metric, bins)
-        if not data:
+        if not data and not any(metric in r for r in rows):
             raise RunError(f"no row holds '{metric}'; pick metrics the runs logged (e.g. eval/success_rate, or "
                            "charts/success_rate with --kind train).")
+        if not data:  # logged, but null in every row: not finite (a run that diverged), or no episode ended
+            ax.text(0.5, 0.5, f"no finite value of {metric}", transform=ax.transAxes, ha="center", va="center")
+            ax.set_title(metric)
+            continue
         scale = SCALES.get(metric, "linear")
         for algo, c in data.items():
             color = colors[algos.index(algo) % len(colors)]
@@ -217,7 +221,9 @@ def plot(rows: list[dict], metrics=("eval/success_rate", "eval/return"), title: 
         ax.set_xlabel("training episodes")
         ax.set_ylabel(metric + ("" if scale == "linear" else f" ({scale} axis)"))
         ax.grid(True, alpha=0.3)
-    axes[0, 0].legend(loc="best", fontsize="small")
+    drawn = [ax for ax in axes[0] if ax.get_lines()]
+    if drawn:
+        drawn[0].legend(loc="best", fontsize="small")
     fig.text(0.99, 0.01, "mean over seeds; shaded: 95% t-interval", ha="right", va="bottom", fontsize="x-small")
     if title:
         fig.suptitle(title)

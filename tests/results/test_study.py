@@ -33,6 +33,15 @@ def test_a_program_starts_resumes_then_counts_as_finished(tmp_path):
     assert study.state(run) == "finished"
 
 
+def test_list_shows_a_finished_program_without_a_command(tmp_path, capsys):
+    (tmp_path / "main").mkdir()
+    (tmp_path / "main" / "results.md").write_text("done")
+    assert study.main(["--list", "--runs-dir", str(tmp_path), "--raw-dir", str(tmp_path / "raw")]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == f"main: finished ({tmp_path / 'main' / 'results.md'})"
+    assert out[1].startswith("worse: not started: ") and "training.compare" in out[1]
+
+
 def test_a_preset_after_the_separator_replaces_the_schedules():
     cmd = study.command("fewer", Path("/nonexistent"), 2, 60, ["--preset", "smoke"])
     assert cmd.count("--preset") == 1 and cmd[cmd.index("--preset") + 1] == "smoke"
@@ -45,7 +54,7 @@ def _eval_row(algo, seed, point, episodes, success):
             "eval/force": 18.0}
 
 
-def test_build_makes_tables_csv_and_figures_from_raw_rows(tmp_path):
+def test_build_makes_tables_csv_and_figures_from_raw_rows(tmp_path, capsys):
     raw = tmp_path / "raw" / "main"
     raw.mkdir(parents=True)
     points = lambda base, s: (("pretrain", 0, base - 0.4), ("episodes_6000", 6000, base - 0.1),  # noqa: E731
@@ -65,6 +74,17 @@ def test_build_makes_tables_csv_and_figures_from_raw_rows(tmp_path):
     lines = (tmp_path / "per_seed.csv").read_text().splitlines()
     assert len(lines) == 1 + len(rows) and lines[0].startswith("program,algo,seed,point")
     assert (tmp_path / "curves_main.png").stat().st_size > 1000 and (tmp_path / "eval_main.png").stat().st_size > 1000
+    # One seed: its number alone; a diverged run's null: "not finite"; a program with no rows yet: named, left out.
+    fewer = tmp_path / "raw" / "fewer"
+    fewer.mkdir()
+    (fewer / "metrics.jsonl").write_text(json.dumps(_eval_row("pwd", 0, "final", 12000, 0.7) | {"eval/return": None}))
+    (tmp_path / "raw" / "worse").mkdir()
+    (tmp_path / "raw" / "worse" / "metrics.jsonl").write_text("")
+    assert build.main(["--raw", str(tmp_path / "raw"), "--out", str(tmp_path)]) == 0
+    tables = (tmp_path / "tables.md").read_text()
+    assert "| PwD-MARL | final | 1 | 0.700 | not finite | 1.500 |" in tables and "`worse`" not in tables
+    assert "worse: no evaluation rows yet, left out of the tables" in capsys.readouterr().err
+    assert (tmp_path / "eval_fewer.png").stat().st_size > 1000  # its return panel says it has no finite value
 
 
 def test_build_refuses_an_empty_raw_folder(tmp_path):

@@ -243,6 +243,17 @@ def episode_charts(met: dict) -> dict:
             "charts/episode_length": np.asarray(met["length"]) / done}
 
 
+def summary_cell(values) -> str:
+    """A table cell of per-seed values: ``mean [95% bootstrap interval]``; one seed, its number alone;
+    "not finite" where a seed's value is null (a run that diverged)."""
+    if any(v is None for v in values):
+        return "not finite"
+    if len(values) == 1:
+        return f"{values[0]:.3f}"
+    lo, hi = bootstrap_ci(values)
+    return f"{np.mean(values):.3f} [{lo:.3f}, {hi:.3f}]"
+
+
 def bootstrap_ci(values, num: int = 10_000, seed: int = 0) -> tuple[float, float]:
     """95% percentile bootstrap interval of the mean over seeds (one value: the value itself)."""
     v = np.asarray(values, np.float64)
@@ -586,13 +597,10 @@ class Program:
             out.append(entry)
         lines = [f"| algorithm | point | seeds | {' | '.join(METRICS)} |", "|" + " --- |" * (3 + len(METRICS))]
         for e in out:
-            if len(e["seeds"]) == 1:  # one seed has no interval to show
-                cells = [f"{e[m]['mean']:.3f}" if e[m]["mean"] is not None else "not finite" for m in METRICS]
-            else:
-                cells = [f"{e[m]['mean']:.3f} [{e[m]['ci95'][0]:.3f}, {e[m]['ci95'][1]:.3f}]"
-                         if e[m]["mean"] is not None else "not finite" for m in METRICS]
+            cells = [summary_cell(e[m]["per_seed"]) for m in METRICS]
             lines.append(f"| {e['algo']} | {e['point']} | {len(e['seeds'])} | {' | '.join(cells)} |")
-        lines.append("\nEach cell: the mean over seeds [its 95% bootstrap interval]; one seed, its number alone.")
+        lines.append("\nEach cell: the mean over seeds [its 95% percentile bootstrap interval]; one seed, its number "
+                     "alone. With few seeds the interval is narrower than 95% coverage (two seeds: their range).")
         text = "\n".join(lines)
         (self.run_dir / "eval.json").write_text(json.dumps({"evaluations": evals, "table": out}, indent=2))
         (self.run_dir / "results.md").write_text(text + "\n")
