@@ -76,6 +76,12 @@ def online_rows(program_dir: Path) -> list[dict]:
     return kept
 
 
+def preset(program_dir: Path) -> str | None:
+    """The preset a program ran (its config.json), None if it has none."""
+    config = program_dir / "config.json"
+    return json.loads(config.read_text()).get("preset") if config.is_file() else None
+
+
 def summary(rows: list[dict]) -> dict[tuple[str, str], list[dict]]:
     out: dict[tuple[str, str], list[dict]] = {}
     for r in rows:
@@ -127,7 +133,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{raw / name}: no evaluation rows yet, left out of the tables", file=sys.stderr)
             continue
         points = list(dict.fromkeys(r["point"] for r in rows))
-        lines += [f"## Program `{name}`", "", *table(rows, points, paper=(name == "main")), ""]
+        paper = name == "main" or preset(raw / name) == "paper"  # the paper's numbers beside ours
+        lines += [f"## Program `{name}`", "", *table(rows, points, paper), ""]
     (out / "tables.md").write_text("\n".join(lines) + "\n")
     with open(out / "per_seed.csv", "w", newline="") as f:
         w = csv.writer(f)
@@ -139,7 +146,8 @@ def main(argv: list[str] | None = None) -> int:
     main_train = online_rows(raw / "main") if (raw / "main").is_dir() else []
     for name, rows in by_program.items():
         train = main_train if name == "main" else online_rows(raw / name)
-        if train and name != "main":
+        # A demonstration program borrows main's MADDPG curves; one on another schedule (the paper's) does not.
+        if train and name != "main" and preset(raw / name) == preset(raw / "main"):
             train += [r for r in main_train if r["algo"] == "maddpg"]
         for fig_name, fig_rows, kw in (
                 (f"curves_{name}.png", train, dict(metrics=("charts/success_rate", "charts/episode_return"), bins=BINS,

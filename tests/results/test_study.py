@@ -99,3 +99,27 @@ def test_build_names_a_corrupt_metrics_line(tmp_path):
     with pytest.raises(SystemExit, match="line 1"):
         build.main(["--raw", str(tmp_path / "raw"), "--out", str(tmp_path)])
 
+
+
+def test_a_program_on_the_papers_schedule_shows_the_papers_numbers_and_borrows_no_curves(tmp_path, monkeypatch):
+    raw = tmp_path / "raw"
+    for name, preset, algos in (("main", "cpu", ("pwd", "maddpg")), ("fewer", "cpu", ("pwd",)),
+                                ("paper_pwd", "paper", ("pwd",))):
+        (raw / name).mkdir(parents=True)
+        (raw / name / "config.json").write_text(json.dumps({"preset": preset}))
+        train = [{"kind": "train", "algo": a, "seed": 0, "episodes": e, "phase": "online", "charts/success_rate": 0.5,
+                  "charts/episode_return": -1.0} for a in algos for e in (10, 100)]
+        rows = [_eval_row(a, 0, "final", 100, 0.8) for a in algos] + train
+        (raw / name / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    drawn, real = {}, build.plot
+
+    def plot(rows, **kw):
+        drawn[kw["title"]] = {r["algo"] for r in rows}
+        return real(rows, **kw)
+
+    monkeypatch.setattr(build, "plot", plot)
+    assert build.main(["--raw", str(raw), "--out", str(tmp_path)]) == 0
+    assert drawn["program fewer: training (exploring) episodes"] == {"pwd", "maddpg"}  # main's MADDPG, same schedule
+    assert drawn["program paper_pwd: training (exploring) episodes"] == {"pwd"}
+    sections = (tmp_path / "tables.md").read_text().split("## Program ")
+    assert [("0.890 / 0.912" in s) for s in sections[1:]] == [False, True, True]  # fewer, main, paper_pwd
