@@ -119,6 +119,9 @@ def test_bad_folders_are_refused(tmp_path, runs):
         plots.curves(plots.load_runs(runs), "eval/success_rate", bins=0)
     with pytest.raises(plots.RunError, match="at least one run folder"):
         plots.main(plots.Args(runs=()))
+    (bad / "config.json").write_text('{"algo": ')
+    with pytest.raises(plots.RunError, match=r"bad/config.json is not valid JSON \(.+\): it is the run's settings"):
+        plots.load_runs([bad])
 
 
 def test_named_points_group_seeds_that_reached_them_a_few_episodes_apart(tmp_path):
