@@ -387,8 +387,9 @@ def test_resume_refuses_a_broken_config_json_and_a_file_as_run_folder_in_one_sen
         ('{"preset": "smoke", ', r"config.json is not valid JSON \(.+\): it is the run's settings, .+ restore it"),
         ("[1, 2]", r"config.json: expected a JSON object of the run's settings, got list"),
         (json.dumps(saved | {"protocol": saved["protocol"] | {"warmup": 3}, "mjflock": "9.9"}),
-         r"holds settings this mjflock does not know: protocol.warmup. It was written by mjflock 9.9; continue it "
-         r"with that version"),
+         r"holds settings this mjflock does not know: protocol.warmup. It was written by mjflock 9.9; "
+         r"use that version for this run folder"),
+        (json.dumps(saved | {"num_envs": 4}), r"holds settings this mjflock does not know: num_envs\."),
     ]:
         (run_dir / "config.json").write_text(text)
         with pytest.raises(SystemExit, match=r"^error: --resume: .*" + message):

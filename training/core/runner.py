@@ -159,6 +159,10 @@ def _to_jsonable(x):
     return x
 
 
+RECORD_EXTRAS = {"algo", "arena_sha256", "arena_path", "mjflock", "jax", "device"}
+"""What config.json holds beside the :class:`RunConfig` fields (``Program._make_folder``)."""
+
+
 def config_from_json(d: dict, where: str = "config.json") -> RunConfig:
     """Rebuild a :class:`RunConfig` from config.json (``where``: the file, for the error).
 
@@ -172,11 +176,12 @@ def config_from_json(d: dict, where: str = "config.json") -> RunConfig:
         if unknown:
             raise ValueError(f"{where} holds settings this mjflock does not know: "
                              f"{', '.join(prefix + k for k in unknown)}. It was written by mjflock "
-                             f"{d.get('mjflock', '(unknown version)')}; continue it with that version.")
+                             f"{d.get('mjflock', '(unknown version)')}; use that version for this run folder.")
         return {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
 
     names = {f.name for f in dataclasses.fields(RunConfig)} - {"protocol", "learner"}
-    rest = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k in names}
+    top = fields(RunConfig, {k: v for k, v in d.items() if k not in RECORD_EXTRAS | {"protocol", "learner"}})
+    rest = {k: v for k, v in top.items() if k in names}
     try:
         p = Protocol(**fields(Protocol, d.get("protocol", {}), "protocol."))
         lc = LearnerConfig(**fields(LearnerConfig, d.get("learner", {}), "learner."))
