@@ -25,7 +25,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-from training.core.runner import summary_cell  # noqa: E402
+from training.core.runner import summary_cell, summary_stats  # noqa: E402
 from viz.plots import NoRowsYet, RunError, load_runs, plot  # noqa: E402
 
 BINS = 40
@@ -98,7 +98,7 @@ def table(rows: list[dict], points: list[str], paper: bool) -> list[str]:
             rs = groups.get((algo, point))
             if not rs:
                 continue
-            cells = [summary_cell([r[f"eval/{m}"] for r in rs]) for m in METRICS]
+            cells = [summary_cell(summary_stats([r[f"eval/{m}"] for r in rs])) for m in METRICS]
             extra = f" {PAPER[algo][0]:.3f} / {PAPER[algo][1]:.3f} |" if paper and algo in PAPER else (" |" if paper else "")
             lines.append(f"| {NAMES[algo]} | {point} | {len(rs)} | " + " | ".join(cells) + " |" + extra)
     return lines

@@ -248,15 +248,23 @@ def episode_charts(met: dict) -> dict:
             "charts/episode_length": np.asarray(met["length"]) / done}
 
 
-def summary_cell(values) -> str:
-    """A table cell of per-seed values: ``mean [95% bootstrap interval]``; one seed, its number alone;
-    "not finite" where a seed's value is null (a run that diverged)."""
+def summary_stats(values) -> dict:
+    """Mean and 95% bootstrap interval of per-seed values (None for both where a seed's value is null: a run that
+    diverged), with the values themselves."""
     if any(v is None for v in values):
-        return "not finite"
-    if len(values) == 1:
-        return f"{values[0]:.3f}"
+        return {"mean": None, "ci95": [None, None], "per_seed": list(values)}
     lo, hi = bootstrap_ci(values)
-    return f"{np.mean(values):.3f} [{lo:.3f}, {hi:.3f}]"
+    return {"mean": float(np.mean(values)), "ci95": [lo, hi], "per_seed": list(values)}
+
+
+def summary_cell(stats: dict) -> str:
+    """A table cell of :func:`summary_stats`: ``mean [95% bootstrap interval]``; one seed, its number alone;
+    "not finite" where a seed's value is null."""
+    if stats["mean"] is None:
+        return "not finite"
+    if len(stats["per_seed"]) == 1:
+        return f"{stats['mean']:.3f}"
+    return f"{stats['mean']:.3f} [{stats['ci95'][0]:.3f}, {stats['ci95'][1]:.3f}]"
 
 
 def bootstrap_ci(values, num: int = 10_000, seed: int = 0) -> tuple[float, float]:
@@ -590,19 +598,15 @@ class Program:
             entry = {"algo": algo, "point": point, "seeds": [r["seed"] for r in rows],
                      "episodes": [r["episodes"] for r in rows]}
             for m in METRICS:
-                vals = [r[f"eval/{m}"] for r in rows]
-                if any(v is None for v in vals):  # not finite (written as null): a run that diverged
+                entry[m] = summary_stats([r[f"eval/{m}"] for r in rows])
+                if entry[m]["mean"] is None:  # not finite (written as null): a run that diverged
                     broken = [r["seed"] for r in rows if r[f"eval/{m}"] is None]
                     print(f"warning: {algo} at {point}: eval/{m} is not finite for seed(s) {broken} (diverged?); "
                           "its mean and interval are left empty", file=sys.stderr)
-                    entry[m] = {"mean": None, "ci95": [None, None], "per_seed": vals}
-                    continue
-                lo, hi = bootstrap_ci(vals)
-                entry[m] = {"mean": float(np.mean(vals)), "ci95": [lo, hi], "per_seed": vals}
             out.append(entry)
         lines = [f"| algorithm | point | seeds | {' | '.join(METRICS)} |", "|" + " --- |" * (3 + len(METRICS))]
         for e in out:
-            cells = [summary_cell(e[m]["per_seed"]) for m in METRICS]
+            cells = [summary_cell(e[m]) for m in METRICS]
             lines.append(f"| {e['algo']} | {e['point']} | {len(e['seeds'])} | {' | '.join(cells)} |")
         lines.append("\nEach cell: the mean over seeds [its 95% percentile bootstrap interval]; one seed, its number "
                      "alone. With few seeds the interval is narrower than 95% coverage (two seeds: their range).")
