@@ -21,4 +21,4 @@ VARIANTS = {"maddpg": Switches(pretrain=0.0)}
 if __name__ == "__main__":
     from training.core.cli import main
 
-    main(("maddpg",), __doc__)
+    main(("maddpg",), __doc__, family=tuple(VARIANTS))

@@ -21,4 +21,4 @@ VARIANTS = {"marlwd": Switches(pretrain=0.0, online_demo=1.0)}
 if __name__ == "__main__":
     from training.core.cli import main
 
-    main(("marlwd",), __doc__)
+    main(("marlwd",), __doc__, family=tuple(VARIANTS))

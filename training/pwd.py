@@ -35,4 +35,4 @@ VARIANTS = {
 if __name__ == "__main__":
     from training.core.cli import main
 
-    main(("pwd",), __doc__)
+    main(("pwd",), __doc__, family=tuple(VARIANTS))

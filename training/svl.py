@@ -16,4 +16,4 @@ VARIANTS = {"svl": Switches(pretrain=1.0, pretrain_critic=0.0, pretrain_l2=0.0, 
 if __name__ == "__main__":
     from training.core.cli import main
 
-    main(("svl",), __doc__)
+    main(("svl",), __doc__, family=tuple(VARIANTS))

@@ -262,6 +262,21 @@ def test_gpu_scheduling_reaches_the_compiler():
         jax.jit(lambda x: x + 2, compiler_options=compiler_options("NO_SUCH_MODE"))(1)
 
 
+def test_an_entry_point_trains_its_own_methods_and_points_elsewhere_for_others():
+    """``python -m training.maddpg --variants pwd`` used to train PwD-MARL under MADDPG's name."""
+    from training import maddpg, pwd
+    from training.core.cli import parse
+
+    family = tuple(pwd.VARIANTS)
+    assert parse(("pwd",), ["--preset", "smoke", "--variants", "pwd", "pwd_no_bc"], family=family).variants == (
+        "pwd", "pwd_no_bc")
+    with pytest.raises(SystemExit, match="trains maddpg; to train pwd .*training.compare --variants pwd"):
+        parse(("maddpg",), ["--preset", "smoke", "--variants", "pwd"], family=tuple(maddpg.VARIANTS))
+    with pytest.raises(SystemExit, match="unknown variant"):  # a typo is named as one, not sent elsewhere
+        parse(("pwd",), ["--preset", "smoke", "--variants", "pdw"], family=family)
+    assert parse(("pwd",), ["--preset", "smoke", "--variants", "pwd", "maddpg"]).variants == ("pwd", "maddpg")
+
+
 def test_no_gpu_dot_merger_reaches_the_compiler_options():
     from training.core.cli import parse
     from training.core.runner import compiler_options

@@ -25,8 +25,14 @@ _RESUME_FLAGS = {"--resume", "--run-dir", "--run_dir", "--stop-after-seconds", "
 """The flags a resumed run takes from the command line; every other setting comes from its config.json."""
 
 
-def parse(variants: tuple[str, ...], argv: list[str] | None = None, description: str = "") -> RunConfig:
-    """A RunConfig from the command line; the preset fills the defaults, flags override them."""
+def parse(variants: tuple[str, ...], argv: list[str] | None = None, description: str = "",
+          family: tuple[str, ...] | None = None) -> RunConfig:
+    """A RunConfig from the command line; the preset fills the defaults, flags override them.
+
+    ``family``: the variants this entry point trains (``training.maddpg`` trains MADDPG, ``training.pwd``
+    PwD-MARL and its ablations); a new run asking ``--variants`` outside it is refused and pointed at
+    ``training.compare``, which trains any of them side by side. None: every variant.
+    """
     argv = sys.argv[1:] if argv is None else argv
     preset = _preset_from_argv(argv)
     if preset not in PRESETS:
@@ -36,6 +42,15 @@ def parse(variants: tuple[str, ...], argv: list[str] | None = None, description:
     module = main_module()  # usage lines say `python -m training.pwd`
     cfg = tyro.cli(RunConfig, default=default, args=argv, description=description,
                    prog=f"python -m {module}" if module else None)
+    if family is not None and not cfg.resume:
+        from training.variants import VARIANTS  # a name no entry point knows is validate()'s to refuse
+
+        foreign = [v for v in cfg.variants if v not in family and v in VARIANTS]
+        if foreign:
+            raise SystemExit(
+                f"error: --variants {' '.join(foreign)}: python -m {module or 'this entry point'} trains "
+                f"{', '.join(family)}; to train {' '.join(foreign)} (alone or beside these) use "
+                f"python -m training.compare --variants {' '.join(cfg.variants)}.")
     if cfg.resume:
         if cfg.run_dir is None:
             raise SystemExit("error: --resume needs --run-dir (the run folder to continue).")
@@ -60,8 +75,8 @@ def parse(variants: tuple[str, ...], argv: list[str] | None = None, description:
         raise SystemExit(f"error: {e}") from None
 
 
-def main(variants: tuple[str, ...], description: str) -> dict:
-    cfg = parse(variants, description=description)
+def main(variants: tuple[str, ...], description: str, family: tuple[str, ...] | None = None) -> dict:
+    cfg = parse(variants, description=description, family=family)
     try:
         out = Program(cfg).run()
     except (FileExistsError, FileNotFoundError, ValueError) as e:
