@@ -114,7 +114,7 @@ def write_tensorboard(run_dir: str | os.PathLike) -> Path:
     Event files a previous export left in a run's folder are replaced, so exporting again after more
     training gives no duplicate points.
     """
-    SummaryWriter = _summary_writer()
+    SummaryWriter = summary_writer()
     rows = read_metrics(run_dir)
     config = read_config(run_dir) if (Path(run_dir) / "config.json").is_file() else {}
     out = Path(run_dir) / "tensorboard"
@@ -131,7 +131,7 @@ def write_tensorboard(run_dir: str | os.PathLike) -> Path:
     return out
 
 
-def _summary_writer():
+def summary_writer():
     """tensorboardX's SummaryWriter, or an :class:`ExportError` saying how to install it."""
     try:
         from tensorboardX import SummaryWriter

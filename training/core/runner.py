@@ -434,9 +434,9 @@ class Program:
         cfg, p = self.cfg, self.cfg.protocol
         t_start = time.time()
         if cfg.tensorboard:  # refused now rather than after the whole run
-            from training.export import _summary_writer
+            from training.export import summary_writer
 
-            _summary_writer()
+            summary_writer()
         self.run_dir = self._folder()
         demos = self._demos()  # before the folder is made: a run refused here leaves no folder behind
         if not cfg.resume:
