@@ -7,7 +7,7 @@ The contract (documented in ``assets/README.md``) in short:
 * each agent carries rangefinder sites ``agent{i}_rf{k}`` with a ``<rangefinder>`` sensor and a
   ``cutoff`` (the maximum range); the site's z-axis, in the agent's frame, gives the ray's direction
   relative to the agent's heading (+x is straight ahead). Every agent has the same rays;
-* obstacles are geoms in bodies whose name starts with ``obstacle``; they are re-drawn every
+* obstacles are geoms (one per body, in geom group 0) in bodies whose name starts with ``obstacle``; they are re-drawn every
   episode when the arena says how (``<custom>`` numerics below). Every other geom that is not part
   of an agent is static scenery (walls) that agents must not touch. Round obstacles are spheres or
   vertical capsules, square ones boxes turned only about z. Horizontal planes (the floor) are ignored;
@@ -393,6 +393,7 @@ def _check(m: mujoco.MjModel, xml: str, src: str) -> Arena:
 
     z = float(heights[0])
     rounds, squares, static_r, static_s = [], [], [], []
+    obstacle_bodies: dict[int, str] = {}  # body id -> its geom in the plane
     for g in range(m.ngeom):
         b = m.geom_bodyid[g]
         if b in agents:
@@ -417,6 +418,18 @@ def _check(m: mujoco.MjModel, xml: str, src: str) -> Arena:
             gname = _name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"#{g}"
             raise ArenaError(f"arena {src}: obstacle geom '{gname}' does not reach the agents' height (z = {z:g}), so "
                              "rays cannot see it and agents cannot touch it; move it to that height or remove it.")
+        gname = _name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"#{g}"
+        if m.geom_group[g] != 0:  # the env's rays would see it, MuJoCo's (mjflock.reference, viewers) would not
+            raise ArenaError(f"arena {src}: geom '{gname}' stands in the agents' plane but is in geom group "
+                             f"{m.geom_group[g]}; put obstacles and walls in group 0 (agents are group 1), or move "
+                             "it out of the plane if it is decoration.")
+        if is_obstacle and b in obstacle_bodies:
+            bname = _name(m, mujoco.mjtObj.mjOBJ_BODY, b)
+            raise ArenaError(f"arena {src}: obstacle body '{bname}' has more than one geom in the agents' plane "
+                             f"('{obstacle_bodies[b]}' and '{gname}'), and each would be drawn as an obstacle of its "
+                             "own; give every obstacle its own body.")
+        if is_obstacle:
+            obstacle_bodies[b] = gname
         pos = d.geom_xpos[g][:2].copy()
         yaw = _yaw_of(geom_world_quat(m, g), "geom", src) if kind == "square" else 0.0
         entry = (g, pos, size, yaw)

@@ -118,6 +118,15 @@ def test_the_shipped_arena_loads():
                          '<body name="obstacle_round0" pos="-10 6 9"'),
                  r"obstacle geom 'obstacle_round0' does not reach the agents' height \(z = 0.2\)",
                  id="obstacle-above-plane"),
+    pytest.param(replace(FLOCKING, '<geom name="obstacle_round0" type="capsule" size="2 1"/>',
+                         '<geom name="obstacle_round0" type="capsule" size="2 1" group="3"/>'),
+                 r"geom 'obstacle_round0' stands in the agents' plane but is in geom group 3; put obstacles and walls "
+                 r"in group 0", id="obstacle-outside-group-0"),
+    pytest.param(replace(FLOCKING, '<geom name="obstacle_round0" type="capsule" size="2 1"/>',
+                         '<geom name="obstacle_round0" type="capsule" size="2 1"/>'
+                         '<geom name="obstacle_round0_cap" type="box" pos="1 0 0" size="1 1 1"/>'),
+                 r"obstacle body 'obstacle_round0' has more than one geom in the agents' plane \('obstacle_round0' "
+                 r"and 'obstacle_round0_cap'\).* give every obstacle its own body", id="obstacle-of-two-geoms"),
 ])
 def test_broken_arena_is_refused_with_one_clear_error(xml, match):
     refused(xml, match)
