@@ -36,7 +36,7 @@ import numpy as np  # noqa: E402
 import tyro  # noqa: E402
 from matplotlib.backend_bases import FigureCanvasBase  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.ticker import FixedLocator, FuncFormatter  # noqa: E402
+from matplotlib.ticker import FixedLocator, FuncFormatter, MaxNLocator  # noqa: E402
 from scipy import stats  # noqa: E402
 
 from training.core.outputs import OutputError, output_path  # noqa: E402
@@ -181,6 +181,13 @@ def _fifth_root(ax):
     ax.set_ylim(0, 1)
 
 
+def _episodes_label(v: float, _pos=None) -> str:
+    """An episode count as a tick label: 0, 500, 2.5k, 100k."""
+    if abs(v) < 1000:
+        return f"{v:g}"
+    return f"{v / 1000:g}k"
+
+
 def plot(rows: list[dict], metrics=("eval/success_rate", "eval/return"), title: str = "",
          bins: int | None = None) -> Figure:
     """One panel per metric, one curve per algorithm (mean over seeds, shaded 95% t-interval); see :func:`curves`."""
@@ -218,6 +225,8 @@ def plot(rows: list[dict], metrics=("eval/success_rate", "eval/return"), title: 
             if sum(lo <= t <= hi for t in SYMLOG_TICKS) < 2:  # a narrow range (-3.4 to -2.8): widen it to two ticks
                 ax.set_ylim(max((t for t in SYMLOG_TICKS if t <= lo), default=lo),
                             min((t for t in SYMLOG_TICKS if t >= hi), default=hi))
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=5, integer=True))
+        ax.xaxis.set_major_formatter(FuncFormatter(_episodes_label))  # 200000 -> 200k: long labels ran together
         ax.set_xlabel("training episodes")
         ax.set_ylabel(metric + ("" if scale == "linear" else f" ({scale} axis)"))
         ax.grid(True, alpha=0.3)

@@ -94,6 +94,19 @@ def test_a_return_axis_between_minus_3_and_0_has_ticks_between_the_decades():
     assert {-2.0, -1.0} <= set(ticks)  # decades alone would label only -1 here
 
 
+def test_episode_ticks_are_few_and_short_on_a_200k_axis():
+    """The paper's 200,000 episodes drew nine 6-digit labels that ran together (results/eval_paper_pwd.png)."""
+    rows = [{"algo": "pwd", "seed": 0, "episodes": e, "eval/success_rate": 0.9, "eval/return": 0.0}
+            for e in (0, 100_021, 200_000)]
+    fig = plots.plot(rows)
+    fig.canvas.draw()
+    for ax in fig.axes:
+        lo, hi = ax.get_xlim()
+        labels = [t.get_text() for t in ax.get_xticklabels() if lo <= t.get_position()[0] <= hi]
+        assert "100k" in labels and "200k" in labels and len(labels) <= 6, labels
+    assert [plots._episodes_label(v) for v in (0, 500, 2500, 12_000)] == ["0", "500", "2.5k", "12k"]
+
+
 def test_a_narrow_return_range_is_widened_to_two_labelled_ticks():
     rows = [{"algo": "pwd", "seed": 0, "episodes": e, "eval/success_rate": 0.5, "eval/return": r}
             for e, r in [(0, -3.4), (50, -3.1), (100, -2.8)]]
