@@ -9,8 +9,9 @@ stopped part-way still shows what it reached) and ``results/raw/apf.json``; writ
 the training curves (success and return of the exploring episodes against training episodes, each seed
 averaged over 40 equal spans of episodes, then over seeds; success on a fifth-root axis and reward on a
 symlog axis, as the paper's Fig. 3-6), and ``results/eval_<program>.png``, the noise-free evaluations at
-the protocol's points (after pretraining, midterm, final). The demonstration programs borrow MADDPG's
-curves from ``main`` (MADDPG uses no demonstrations, so it is not trained again).
+the protocol's points (after pretraining, midterm, final). A program that trained no MADDPG (the
+demonstration programs; ``paper_pwd``) borrows the MADDPG curves of a program on the same schedule,
+``main`` first (MADDPG uses no demonstrations, so it is not trained again).
 Means with 95% bootstrap intervals over seeds (``training.core.runner.bootstrap_ci``).
 """
 
@@ -74,6 +75,26 @@ def online_rows(program_dir: Path) -> list[dict]:
         if r["episodes"] >= target:
             finished.add(run)
     return kept
+
+
+def maddpg_curves(name: str, trains: dict[str, list[dict]], presets: dict[str, str | None]) -> list[dict]:
+    """MADDPG's training rows for program ``name``'s curves when it trained no MADDPG of its own.
+
+    MADDPG uses no demonstrations, so a program that leaves it out (``worse``, ``fewer``, ``paper_pwd``)
+    is drawn beside the MADDPG runs of a program on the same schedule: ``main`` if it is one, else the
+    first such program by name. None if the program has its own MADDPG rows, no rows at all, or no
+    program on its schedule has MADDPG (a program on the paper's schedule never borrows the ``cpu``
+    schedule's curves).
+    """
+    own = trains[name]
+    if not own or any(r["algo"] == "maddpg" for r in own):
+        return []
+    for other in sorted(trains, key=lambda n: (n != "main", n)):
+        if other != name and presets[other] == presets[name]:
+            borrowed = [r for r in trains[other] if r["algo"] == "maddpg"]
+            if borrowed:
+                return borrowed
+    return []
 
 
 def preset(program_dir: Path) -> str | None:
@@ -143,12 +164,9 @@ def main(argv: list[str] | None = None) -> int:
             for r in rows:
                 w.writerow([name, r["algo"], r["seed"], r["point"], r["episodes"], *(r[f"eval/{m}"] for m in METRICS)])
     figures = 0
-    main_train = online_rows(raw / "main") if (raw / "main").is_dir() else []
+    trains = {name: online_rows(raw / name) for name in by_program}
     for name, rows in by_program.items():
-        train = main_train if name == "main" else online_rows(raw / name)
-        # A demonstration program borrows main's MADDPG curves; one on another schedule (the paper's) does not.
-        if train and name != "main" and preset(raw / name) == preset(raw / "main"):
-            train += [r for r in main_train if r["algo"] == "maddpg"]
+        train = trains[name] + maddpg_curves(name, trains, {n: preset(raw / n) for n in trains})
         for fig_name, fig_rows, kw in (
                 (f"curves_{name}.png", train, dict(metrics=("charts/success_rate", "charts/episode_return"), bins=BINS,
                                                    title=f"program {name}: training (exploring) episodes")),

@@ -101,25 +101,43 @@ def test_build_names_a_corrupt_metrics_line(tmp_path):
 
 
 
-def test_a_program_on_the_papers_schedule_shows_the_papers_numbers_and_borrows_no_curves(tmp_path, monkeypatch):
+def test_a_paper_schedule_program_shows_the_papers_numbers_and_borrows_only_its_schedules_maddpg(tmp_path, monkeypatch):
     raw = tmp_path / "raw"
     for name, preset, algos in (("main", "cpu", ("pwd", "maddpg")), ("fewer", "cpu", ("pwd",)),
-                                ("paper_pwd", "paper", ("pwd",))):
+                                ("paper_pwd", "paper", ("pwd",)), ("paper_svl", "paper", ("svl",))):
         (raw / name).mkdir(parents=True)
         (raw / name / "config.json").write_text(json.dumps({"preset": preset}))
         train = [{"kind": "train", "algo": a, "seed": 0, "episodes": e, "phase": "online", "charts/success_rate": 0.5,
                   "charts/episode_return": -1.0} for a in algos for e in (10, 100)]
         rows = [_eval_row(a, 0, "final", 100, 0.8) for a in algos] + train
         (raw / name / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
-    drawn, real = {}, build.plot
+    drawn, maddpg_rates, real = {}, {}, build.plot
 
     def plot(rows, **kw):
         drawn[kw["title"]] = {r["algo"] for r in rows}
+        maddpg_rates[kw["title"]] = {r.get("charts/success_rate") for r in rows if r["algo"] == "maddpg"}
         return real(rows, **kw)
 
     monkeypatch.setattr(build, "plot", plot)
     assert build.main(["--raw", str(raw), "--out", str(tmp_path)]) == 0
     assert drawn["program fewer: training (exploring) episodes"] == {"pwd", "maddpg"}  # main's MADDPG, same schedule
-    assert drawn["program paper_pwd: training (exploring) episodes"] == {"pwd"}
+    assert drawn["program paper_pwd: training (exploring) episodes"] == {"pwd"}  # no MADDPG on its schedule yet
     sections = (tmp_path / "tables.md").read_text().split("## Program ")
-    assert [("0.890 / 0.912" in s) for s in sections[1:]] == [False, True, True]  # fewer, main, paper_pwd
+    assert [("0.890 / 0.912" in s) for s in sections[1:]] == [False, True, True, False]  # fewer, main, paper_pwd, svl
+    assert "0.830 / 0.872" in sections[4]
+
+    # A MADDPG run on the paper's schedule: both paper programs draw it; main's cpu-schedule MADDPG stays out.
+    (raw / "paper_maddpg").mkdir()
+    (raw / "paper_maddpg" / "config.json").write_text(json.dumps({"preset": "paper"}))
+    rows = [_eval_row("maddpg", 0, "final", 100, 0.7)] + [
+        {"kind": "train", "algo": "maddpg", "seed": 0, "episodes": e, "phase": "online", "charts/success_rate": 0.1,
+         "charts/episode_return": -3.0} for e in (10, 100)]
+    (raw / "paper_maddpg" / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    drawn.clear()
+    assert build.main(["--raw", str(raw), "--out", str(tmp_path)]) == 0
+    assert drawn["program paper_pwd: training (exploring) episodes"] == {"pwd", "maddpg"}
+    assert drawn["program paper_svl: training (exploring) episodes"] == {"svl", "maddpg"}
+    assert drawn["program paper_maddpg: training (exploring) episodes"] == {"maddpg"}
+    assert drawn["program fewer: training (exploring) episodes"] == {"pwd", "maddpg"}
+    assert maddpg_rates["program paper_pwd: training (exploring) episodes"] == {0.1}  # paper_maddpg's, not main's
+    assert maddpg_rates["program fewer: training (exploring) episodes"] == {0.5}  # main's, on fewer's schedule
