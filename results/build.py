@@ -12,7 +12,7 @@ symlog axis, as the paper's Fig. 3-6), and ``results/eval_<program>.png``, the n
 the protocol's points (after pretraining, midterm, final). A program that trained no MADDPG (the
 demonstration programs; ``paper_pwd``) borrows the MADDPG curves of a program on the same schedule,
 ``main`` first (MADDPG uses no demonstrations, so it is not trained again).
-Means with 95% bootstrap intervals over seeds (``training.core.runner.bootstrap_ci``).
+Means with 95% bootstrap intervals over seeds (``training.core.stats.bootstrap_ci``).
 """
 
 from __future__ import annotations
@@ -26,7 +26,9 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-from training.core.runner import summary_cell, summary_stats  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402  (viz.plots, imported below, switches it to the headless Agg backend)
+
+from training.core.stats import summary_cell, summary_stats  # noqa: E402
 from viz.plots import NoRowsYet, RunError, load_runs, plot  # noqa: E402
 
 BINS = 40
@@ -174,6 +176,7 @@ def main(argv: list[str] | None = None) -> int:
             if fig_rows:
                 fig = plot(fig_rows, **kw)
                 fig.savefig(out / fig_name, dpi=120)
+                plt.close(fig)  # pyplot keeps every figure open until closed
                 figures += 1
     print(f"wrote {out / 'tables.md'}, {out / 'per_seed.csv'} and {figures} figure(s)")
     return 0

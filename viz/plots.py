@@ -7,8 +7,9 @@ one JSON object per line. Rows with ``"kind": "eval"`` are plotted by default: `
 (training episodes so far) on x, and ``"eval/success_rate"`` (fifth-root y axis) and ``"eval/return"``
 (symlog y axis), or any ``eval/...`` metrics asked for. Rows are grouped by ``"algo"`` (a row without
 one takes the folder's ``config.json`` algo); every (folder, ``"seed"``) pair is one seed. Each curve
-is the mean over seeds at each evaluation point, shaded by a 95% t-interval of that mean (Student's t
-with k-1 degrees of freedom for k seeds; no shading where only one seed was evaluated). Evaluation
+is the mean over seeds at each evaluation point, shaded by the 95% percentile bootstrap interval of
+that mean that the results tables give (``training.core.stats.bootstrap_ci``; with few seeds it covers
+less than 95%; no shading where only one seed was evaluated). Evaluation
 rows that name their ``"point"`` (``"pretrain"``, ``"episodes_6000"``, ...) are grouped by it and
 placed at the seeds' mean episode count: runs with several envs reach a point a few episodes apart.
 
@@ -37,10 +38,10 @@ import tyro  # noqa: E402
 from matplotlib.backend_bases import FigureCanvasBase  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.ticker import FixedLocator, FuncFormatter, MaxNLocator  # noqa: E402
-from scipy import stats  # noqa: E402
 
 from training.core.outputs import OutputError, output_path  # noqa: E402
 from training.core.runfolder import RunFolderError, read_config  # noqa: E402
+from training.core.stats import bootstrap_ci  # noqa: E402
 
 SCALES = {"eval/success_rate": "fifth-root", "eval/return": "symlog", "charts/success_rate": "fifth-root",
           "charts/episode_return": "symlog"}
@@ -128,14 +129,12 @@ def load_runs(runs, kind: str = "eval") -> list[dict]:
     return rows
 
 
-def t_interval(values: np.ndarray, level: float = 0.95) -> tuple[float, float, float]:
-    """Mean of ``values`` (one per seed) and the ends of its ``level`` Student-t interval (NaN for one seed)."""
+def interval(values) -> tuple[float, float, float]:
+    """Mean of ``values`` (one per seed) and the ends of its 95% bootstrap interval (NaN for one seed)."""
     values = np.asarray(values, float)
-    mean = float(values.mean())
     if len(values) < 2:
-        return mean, float("nan"), float("nan")
-    half = stats.t.ppf(0.5 + level / 2, len(values) - 1) * values.std(ddof=1) / np.sqrt(len(values))
-    return mean, mean - half, mean + half
+        return float(values.mean()), float("nan"), float("nan")
+    return (float(values.mean()), *bootstrap_ci(values))
 
 
 def curves(rows: list[dict], metric: str, bins: int | None = None) -> dict[str, np.ndarray]:
@@ -160,7 +159,7 @@ def curves(rows: list[dict], metric: str, bins: int | None = None) -> dict[str, 
             b = min(int(float(r["episodes"]) / width), int(bins) - 1)
             by[r["algo"]][b][(r.get("run"), r["seed"])].append(float(r[metric]))
         for algo, spans in sorted(by.items()):
-            out[algo] = np.array([((b + 0.5) * width, *t_interval([np.mean(v) for v in seeds.values()]), len(seeds))
+            out[algo] = np.array([((b + 0.5) * width, *interval([np.mean(v) for v in seeds.values()]), len(seeds))
                                   for b, seeds in sorted(spans.items())])
         return out
     groups: dict[str, dict[object, tuple[list[float], list[float]]]] = defaultdict(dict)
@@ -170,7 +169,7 @@ def curves(rows: list[dict], metric: str, bins: int | None = None) -> dict[str, 
         xs.append(float(r["episodes"]))
         vs.append(float(r[metric]))
     for algo, points in sorted(groups.items()):
-        out[algo] = np.array(sorted((np.mean(xs), *t_interval(vs), len(vs)) for xs, vs in points.values()))
+        out[algo] = np.array(sorted((np.mean(xs), *interval(vs), len(vs)) for xs, vs in points.values()))
     return out
 
 
@@ -190,7 +189,7 @@ def _episodes_label(v: float, _pos=None) -> str:
 
 def plot(rows: list[dict], metrics=("eval/success_rate", "eval/return"), title: str = "",
          bins: int | None = None) -> Figure:
-    """One panel per metric, one curve per algorithm (mean over seeds, shaded 95% t-interval); see :func:`curves`."""
+    """One panel per metric, one curve per algorithm (mean over seeds, shaded 95% bootstrap interval); see :func:`curves`."""
     fig, axes = plt.subplots(1, len(metrics), figsize=(5 * len(metrics), 4), squeeze=False)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     algos = sorted({row["algo"] for row in rows})
@@ -233,7 +232,7 @@ def plot(rows: list[dict], metrics=("eval/success_rate", "eval/return"), title: 
     drawn = [ax for ax in axes[0] if ax.get_lines()]
     if drawn:
         drawn[0].legend(loc="best", fontsize="small")
-    fig.text(0.99, 0.01, "mean over seeds; shaded: 95% t-interval", ha="right", va="bottom", fontsize="x-small")
+    fig.text(0.99, 0.01, "mean over seeds; shaded: 95% bootstrap interval", ha="right", va="bottom", fontsize="x-small")
     if title:
         fig.suptitle(title)
     fig.tight_layout()

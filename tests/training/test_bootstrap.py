@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from training.core.runner import bootstrap_ci
+from training.core.stats import bootstrap_ci
 
 # Ten skewed values (exponential): their percentile interval is neither their min/max nor mean +- 1.96 se.
 TEN = np.random.default_rng(3).exponential(size=10)

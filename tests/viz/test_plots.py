@@ -40,12 +40,17 @@ def png_size(path):
     return struct.unpack(">II", data[16:24])
 
 
-def test_t_interval_by_hand():
-    # 0.2 and 0.4: mean 0.3, sample std 0.1414, t(0.975, 1 dof) = 12.706 -> half width 12.706 * 0.1414 / sqrt(2) = 1.2706
-    mean, low, high = plots.t_interval([0.2, 0.4])
-    assert mean == pytest.approx(0.3)
-    assert (high - mean) == pytest.approx(1.27062, abs=1e-4) and (mean - low) == pytest.approx(1.27062, abs=1e-4)
-    assert np.isnan(plots.t_interval([0.5])[1])
+def test_the_shaded_interval_is_the_tables_bootstrap_interval():
+    """Figures and tables (results.md, results/tables.md) give one interval for the same seeds."""
+    from training.core.stats import bootstrap_ci
+
+    values = [0.2, 0.4, 0.9]
+    mean, low, high = plots.interval(values)
+    assert mean == pytest.approx(0.5) and (low, high) == bootstrap_ci(values)
+    assert 0.2 <= low < mean < high <= 0.9  # a percentile interval of resampled means stays inside the data
+    assert np.isnan(plots.interval([0.5])[1])  # one seed: nothing to shade
+    rows = [{"algo": "pwd", "seed": s, "episodes": 100, "eval/success_rate": v} for s, v in enumerate(values)]
+    np.testing.assert_allclose(plots.curves(rows, "eval/success_rate")["pwd"], [[100, mean, low, high, 3]])
 
 
 def test_curves_group_by_algorithm_and_seed(runs):

@@ -41,6 +41,7 @@ from training.core import checkpoint
 from training.core.evaluate import METRICS
 from training.core.learner import Learner, LearnerConfig
 from training.core.runfolder import read_config
+from training.core.stats import summary_cell, summary_stats
 
 
 @dataclasses.dataclass(frozen=True)
@@ -246,35 +247,6 @@ def episode_charts(met: dict) -> dict:
     return {"charts/success_rate": np.asarray(met["success"]) / done,
             "charts/episode_return": np.asarray(met["return"]) / done,
             "charts/episode_length": np.asarray(met["length"]) / done}
-
-
-def summary_stats(values) -> dict:
-    """Mean and 95% bootstrap interval of per-seed values (None for both where a seed's value is null: a run that
-    diverged), with the values themselves."""
-    if any(v is None for v in values):
-        return {"mean": None, "ci95": [None, None], "per_seed": list(values)}
-    lo, hi = bootstrap_ci(values)
-    return {"mean": float(np.mean(values)), "ci95": [lo, hi], "per_seed": list(values)}
-
-
-def summary_cell(stats: dict) -> str:
-    """A table cell of :func:`summary_stats`: ``mean [95% bootstrap interval]``; one seed, its number alone;
-    "not finite" where a seed's value is null."""
-    if stats["mean"] is None:
-        return "not finite"
-    if len(stats["per_seed"]) == 1:
-        return f"{stats['mean']:.3f}"
-    return f"{stats['mean']:.3f} [{stats['ci95'][0]:.3f}, {stats['ci95'][1]:.3f}]"
-
-
-def bootstrap_ci(values, num: int = 10_000, seed: int = 0) -> tuple[float, float]:
-    """95% percentile bootstrap interval of the mean over seeds (one value: the value itself)."""
-    v = np.asarray(values, np.float64)
-    if v.size == 1:
-        return float(v[0]), float(v[0])
-    rng = np.random.default_rng(seed)
-    means = v[rng.integers(0, v.size, (num, v.size))].mean(axis=1)
-    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
 
 
 class _Signals:
