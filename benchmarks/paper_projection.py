@@ -51,16 +51,18 @@ def rates(rows: list[dict]) -> dict:
         out["online_s_per_step"] = (on[-1]["run_s"] - on[0]["run_s"]) / (on[-1]["env_steps"] - on[0]["env_steps"])
         out["online_rows"] = len(on)
         out["episodes_so_far"] = on[-1]["episodes"]
+        out["pretrained"] = on[-1].get("pretrain_steps")  # the updates the run's pretraining made: 0 for MADDPG
         if on[-1]["episodes"] > 0:
             out["mean_length"] = on[-1]["env_steps"] / on[-1]["episodes"]
     return out
 
 
 def project(r: dict, t: dict) -> list[tuple[str, float]]:
-    """(label, minutes) of the whole run for each episode length; empty without both phases' rates."""
-    if "pretrain_s_per_update" not in r or "online_s_per_step" not in r:
+    """(label, minutes) of the whole run for each episode length; empty without both phases' rates (the
+    online phase's alone for a method that does not pretrain: ``t["pretrain_steps"]`` 0)."""
+    if "online_s_per_step" not in r or (t["pretrain_steps"] and "pretrain_s_per_update" not in r):
         return []
-    pre = t["pretrain_steps"] * r["pretrain_s_per_update"]
+    pre = t["pretrain_steps"] * r["pretrain_s_per_update"] if t["pretrain_steps"] else 0.0
     # Per env step of the run, whatever its envs per iteration: the run needs episodes x L env steps.
     lengths = ([("measured", r["mean_length"])] if "mean_length" in r else []) + [("paper", 47.0), ("limit", 100.0)]
     return [(f"L = {length:.0f} ({label})", (pre + t["episodes"] * length * r["online_s_per_step"]) / 60)
@@ -78,7 +80,11 @@ def main(argv=None) -> None:
     except ValueError as e:
         raise SystemExit(f"{args.metrics} is not JSON lines ({e})") from None
     r, t = rates(rows), totals(args.metrics)
-    print(f"{args.metrics} ({r['run']}); totals: {t['pretrain_steps']:,} pretraining updates, {t['episodes']:,} episodes")
+    note = ""
+    if r.get("pretrained") == 0:  # online with no pretraining done: the method has none (MADDPG, MARLwD)
+        t["pretrain_steps"], note = 0, " (this run's method does not pretrain)"
+    print(f"{args.metrics} ({r['run']}); totals: {t['pretrain_steps']:,} pretraining updates{note}, "
+          f"{t['episodes']:,} episodes")
     print("\n| what | value |\n| --- | --- |")
     if "pretrain_s_per_update" in r:
         print(f"| pretraining update (over {r['pretrain_rows']} rows) | {r['pretrain_s_per_update'] * 1e6:.0f} µs |")
@@ -90,7 +96,8 @@ def main(argv=None) -> None:
         print(f"| their mean length | {r['mean_length']:.1f} steps |")
     rows_out = project(r, t)
     if not rows_out:
-        print("\nNo projection: the rows do not yet span both phases (two rows of each are needed).")
+        print("\nNo projection: the rows do not yet span both phases (two rows of each are needed; of the online "
+              "phase alone for a method that does not pretrain).")
     for label, minutes in rows_out:
         print(f"| whole run, {label} | {minutes:.1f} min |")
 

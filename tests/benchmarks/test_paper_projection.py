@@ -54,3 +54,19 @@ def test_the_command_reads_totals_from_the_config_and_says_when_it_cannot_projec
         pp.main([str(m)])
     with pytest.raises(SystemExit, match="no train rows"):
         pp.rates([{"kind": "eval"}])
+
+
+def test_a_method_without_pretraining_is_projected_from_its_online_rows(tmp_path, capsys):
+    """MADDPG's rows carry pretrain_steps 0: the protocol's 300,000 updates are not counted for it."""
+    online = [{"kind": "train", "algo": "maddpg", "seed": 0, "phase": "online", "pretrain_steps": 0,
+               "env_steps": steps, "episodes": eps, "run_s": 30.0 + 1.0 * i}
+              for i, (steps, eps) in enumerate([(2_000, 50), (4_000, 100), (6_000, 150)])]
+    m = tmp_path / "metrics.jsonl"
+    m.write_text("\n".join(json.dumps(r) for r in online))
+    (tmp_path / "config.json").write_text(json.dumps({"protocol": {"pretrain_steps": 300_000, "episodes": 200_000}}))
+    pp.main([str(m)])
+    out = capsys.readouterr().out
+    assert "0 pretraining updates (this run's method does not pretrain), 200,000 episodes" in out
+    assert f"| whole run, L = 40 (measured) | {200_000 * 40 * 0.0005 / 60:.1f} min |" in out
+    # A pretraining method still needs its pretraining rate.
+    assert pp.project(pp.rates(online), {"pretrain_steps": 300_000, "episodes": 200_000}) == []
