@@ -398,10 +398,10 @@ def _check(m: mujoco.MjModel, xml: str, src: str) -> Arena:
         b = m.geom_bodyid[g]
         if b in agents:
             continue
+        gname = _name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"#{g}"
         if m.geom_type[g] == _PLANE:
             normal = d.geom_xmat[g].reshape(3, 3)[:, 2]
             if abs(normal[2] - 1) > 1e-6:
-                gname = _name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"#{g}"
                 raise ArenaError(f"arena {src}: plane '{gname}' is not horizontal; build walls from boxes.")
             continue
         if m.body_parentid[b] != 0 and b != 0:
@@ -415,10 +415,8 @@ def _check(m: mujoco.MjModel, xml: str, src: str) -> Arena:
         if np.all(np.asarray(size) <= 0):  # above or below the agents' plane: rays cannot see it
             if not is_obstacle:
                 continue  # scenery out of the plane (a ceiling, say) takes no part in the task
-            gname = _name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"#{g}"
             raise ArenaError(f"arena {src}: obstacle geom '{gname}' does not reach the agents' height (z = {z:g}), so "
                              "rays cannot see it and agents cannot touch it; move it to that height or remove it.")
-        gname = _name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"#{g}"
         if m.geom_group[g] != 0:  # the env's rays would see it, MuJoCo's (mjflock.reference, viewers) would not
             raise ArenaError(f"arena {src}: geom '{gname}' stands in the agents' plane but is in geom group "
                              f"{m.geom_group[g]}; put obstacles and walls in group 0 (agents are group 1), or move "

@@ -138,6 +138,7 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"no raw numbers under {raw}: run results/study.py first.")
     out.mkdir(parents=True, exist_ok=True)
     by_program = {p.name: eval_rows(p) for p in programs}
+    presets = {name: preset(raw / name) for name in by_program}
     try:  # the header names the raw folder as the repository does, or as given
         shown = raw.resolve().relative_to(HERE.parent)
     except ValueError:
@@ -156,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{raw / name}: no evaluation rows yet, left out of the tables", file=sys.stderr)
             continue
         points = list(dict.fromkeys(r["point"] for r in rows))
-        paper = name == "main" or preset(raw / name) == "paper"  # the paper's numbers beside ours
+        paper = name == "main" or presets[name] == "paper"  # the paper's numbers beside ours
         lines += [f"## Program `{name}`", "", *table(rows, points, paper), ""]
     (out / "tables.md").write_text("\n".join(lines) + "\n")
     with open(out / "per_seed.csv", "w", newline="") as f:
@@ -168,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     figures = 0
     trains = {name: online_rows(raw / name) for name in by_program}
     for name, rows in by_program.items():
-        train = trains[name] + maddpg_curves(name, trains, {n: preset(raw / n) for n in trains})
+        train = trains[name] + maddpg_curves(name, trains, presets)
         for fig_name, fig_rows, kw in (
                 (f"curves_{name}.png", train, dict(metrics=("charts/success_rate", "charts/episode_return"), bins=BINS,
                                                    title=f"program {name}: training (exploring) episodes")),
