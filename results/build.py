@@ -5,7 +5,8 @@
 
 Reads ``results/raw/<program>/metrics.jsonl`` (the evaluation rows every run writes, so a program
 stopped part-way still shows what it reached) and ``results/raw/apf.json``; writes
-``results/tables.md``, ``results/per_seed.csv`` and two figures per program: ``results/curves_<program>.png``,
+``results/tables.md`` (per program: the evaluations, and the exploring episodes' success by span of
+training episodes), ``results/per_seed.csv`` and two figures per program: ``results/curves_<program>.png``,
 the training curves (success and return of the exploring episodes against training episodes, each seed
 averaged over 40 equal spans of episodes, then over seeds; success on a fifth-root axis and reward on a
 symlog axis, as the paper's Fig. 3-6), and ``results/eval_<program>.png``, the noise-free evaluations at
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import itertools
 import json
 import sys
 from pathlib import Path
@@ -32,6 +34,11 @@ from training.core.stats import summary_cell, summary_stats  # noqa: E402
 from viz.plots import NoRowsYet, RunError, load_runs, plot  # noqa: E402
 
 BINS = 40
+
+# The spans of the exploring-success table, as fractions of a program's online episodes: for the paper's
+# 200,000, 0-1k, 1k-2.5k, 2.5k-5k, 5k-10k, 10k-20k, 20k-50k, 50k-100k, 100k-150k and 150k-200k (early spans
+# short, where the methods differ most).
+SPAN_EDGES = (0.0, 0.005, 0.0125, 0.025, 0.05, 0.1, 0.25, 0.5, 0.75, 1.0)
 
 METRICS = ("success_rate", "return", "flock_distance", "length", "force")
 
@@ -62,11 +69,8 @@ def online_rows(program_dir: Path) -> list[dict]:
     left out here (the raw files stay as they were written).
     """
     rows = eval_rows(program_dir, "train")
-    config = program_dir / "config.json"
-    if not rows or not config.is_file():
-        return rows
-    target = json.loads(config.read_text()).get("protocol", {}).get("episodes")
-    if target is None:
+    target = protocol_episodes(program_dir)
+    if not rows or target is None:
         return rows
     kept, finished = [], set()
     for r in rows:
@@ -99,6 +103,12 @@ def maddpg_curves(name: str, trains: dict[str, list[dict]], presets: dict[str, s
     return []
 
 
+def protocol_episodes(program_dir: Path) -> int | None:
+    """The online episodes a program's protocol asks for (its config.json), None if it has no config."""
+    config = program_dir / "config.json"
+    return json.loads(config.read_text()).get("protocol", {}).get("episodes") if config.is_file() else None
+
+
 def preset(program_dir: Path) -> str | None:
     """The preset a program ran (its config.json), None if it has none."""
     config = program_dir / "config.json"
@@ -127,6 +137,47 @@ def table(rows: list[dict], points: list[str], paper: bool) -> list[str]:
     return lines
 
 
+def _count(n: float) -> str:
+    return f"{n / 1000:g}k" if n >= 1000 else f"{n:g}"
+
+
+def span_table(train: list[dict], target: int) -> list[str]:
+    """Success of the exploring training episodes per span of episodes (``SPAN_EDGES`` of ``target``): each seed's
+    online rows whose ``episodes`` fall in the span (above its start, up to its end) averaged, then mean and 95%
+    bootstrap interval over seeds. A row stands for the episodes of its chunk, so where chunks are longer than
+    the early spans (the ``cpu`` schedule's first row comes after a few hundred episodes) a span in which some
+    run has no row is joined to the next: every cell then has a value of every seed of every method."""
+    online = [r for r in train if r.get("phase") != "pretrain" and "charts/success_rate" in r]
+    runs = {(r["algo"], r["seed"]) for r in online}
+    if not runs:
+        return []
+    edges = [round(f * target) for f in SPAN_EDGES]
+
+    def covered(lo: int, hi: int) -> bool:
+        return {(r["algo"], r["seed"]) for r in online if lo < r["episodes"] <= hi} == runs
+
+    i = 1
+    while i < len(edges) - 1:  # join a span some run has no row in to the next one
+        if covered(edges[i - 1], edges[i]):
+            i += 1
+        else:
+            del edges[i]
+    if len(edges) > 2 and not covered(edges[-2], edges[-1]):  # the last span: to the one before
+        del edges[-2]
+    spans = list(itertools.pairwise(edges))
+    lines = ["| method | seeds | " + " | ".join(f"{_count(lo)}-{_count(hi)}" for lo, hi in spans) + " |",
+             "|" + " --- |" * (2 + len(spans))]
+    for algo in [a for a in NAMES if any(r[0] == a for r in runs)]:
+        seeds = sorted(s for a, s in runs if a == algo)
+        cells = []
+        for lo, hi in spans:
+            per_seed = [[r["charts/success_rate"] for r in online
+                         if r["algo"] == algo and r["seed"] == seed and lo < r["episodes"] <= hi] for seed in seeds]
+            cells.append(summary_cell(summary_stats([sum(v) / len(v) for v in per_seed])) if all(per_seed) else "-")
+        lines.append(f"| {NAMES[algo]} | {len(seeds)} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--raw", type=Path, default=HERE / "raw", help="the raw numbers (what results/study.py copies)")
@@ -139,6 +190,7 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     by_program = {p.name: eval_rows(p) for p in programs}
     presets = {name: preset(raw / name) for name in by_program}
+    trains = {name: online_rows(raw / name) for name in by_program}
     try:  # the header names the raw folder as the repository does, or as given
         shown = raw.resolve().relative_to(HERE.parent)
     except ValueError:
@@ -159,6 +211,11 @@ def main(argv: list[str] | None = None) -> int:
         points = list(dict.fromkeys(r["point"] for r in rows))
         paper = name == "main" or presets[name] == "paper"  # the paper's numbers beside ours
         lines += [f"## Program `{name}`", "", *table(rows, points, paper), ""]
+        target = protocol_episodes(raw / name)
+        spans = span_table(trains[name] + maddpg_curves(name, trains, presets), target) if target else []
+        if spans:
+            lines += ["Success of the exploring (noisy) training episodes, by span of training episodes (each seed's "
+                      "training rows in the span averaged; mean and 95% bootstrap interval over seeds):", "", *spans, ""]
     (out / "tables.md").write_text("\n".join(lines) + "\n")
     with open(out / "per_seed.csv", "w", newline="") as f:
         w = csv.writer(f)
@@ -167,7 +224,6 @@ def main(argv: list[str] | None = None) -> int:
             for r in rows:
                 w.writerow([name, r["algo"], r["seed"], r["point"], r["episodes"], *(r[f"eval/{m}"] for m in METRICS)])
     figures = 0
-    trains = {name: online_rows(raw / name) for name in by_program}
     for name, rows in by_program.items():
         train = trains[name] + maddpg_curves(name, trains, presets)
         for fig_name, fig_rows, kw in (

@@ -65,12 +65,15 @@ def test_build_makes_tables_csv_and_figures_from_raw_rows(tmp_path, capsys):
               "charts/episode_return": -v}
              for a in ("pwd", "maddpg") for s in range(3) for e, v in ((100, 0.2), (9000, 0.7))]
     (raw / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows + train) + "\n")
+    (raw / "config.json").write_text(json.dumps({"preset": "cpu", "protocol": {"episodes": 12000}}))
     (tmp_path / "raw" / "apf.json").write_text(json.dumps({"episodes": 10, "settings": {"standard": {
         "success_rate": 0.8, "return": -2.0, "flock_distance": 1.1, "length": 38.0, "force": 13.0}}}))
     assert build.main(["--raw", str(tmp_path / "raw"), "--out", str(tmp_path)]) == 0
     tables = (tmp_path / "tables.md").read_text()
     assert "| PwD-MARL | final | 3 | 0.810 [" in tables and "0.890 / 0.912" in tables
     assert "| APF standard | 10 | 0.800 |" in tables
+    assert "| method | seeds | 0-150 | 150-12k |" in tables  # the span table: rows at 100 and 9,000 episodes
+    assert "| MADDPG | 3 | 0.200 [0.200, 0.200] | 0.700 [0.700, 0.700] |" in tables
     lines = (tmp_path / "per_seed.csv").read_text().splitlines()
     assert len(lines) == 1 + len(rows) and lines[0].startswith("program,algo,seed,point")
     assert (tmp_path / "curves_main.png").stat().st_size > 1000 and (tmp_path / "eval_main.png").stat().st_size > 1000
@@ -141,3 +144,34 @@ def test_a_paper_schedule_program_shows_the_papers_numbers_and_borrows_only_its_
     assert drawn["program fewer: training (exploring) episodes"] == {"pwd", "maddpg"}
     assert maddpg_rates["program paper_pwd: training (exploring) episodes"] == {0.1}  # paper_maddpg's, not main's
     assert maddpg_rates["program fewer: training (exploring) episodes"] == {0.5}  # main's, on fewer's schedule
+
+
+def _online(algo, seed, episodes, success):
+    return {"kind": "train", "algo": algo, "seed": seed, "episodes": episodes, "phase": "online",
+            "charts/success_rate": success}
+
+
+def test_the_span_table_averages_each_seeds_rows_per_span_then_the_seeds():
+    # 200,000 episodes: the paper's spans; a row counts in the span its episode count ends in (start excluded).
+    train = [{"kind": "train", "algo": "pwd", "seed": 0, "episodes": 0, "phase": "pretrain"}]  # pretraining: not a span
+    for seed, shift in ((0, 0.0), (1, 0.2)):
+        for e in (500, 1000, 2000, 4000, 8000, 15000, 30000, 80000, 120000, 200000):
+            train.append(_online("pwd", seed, e, e / 200000 + shift))
+    train += [_online("maddpg", 0, e, 0.1) for e in (1000, 2500, 5000, 10000, 20000, 50000, 100000, 150000, 200000)]
+    head, rule, pwd, maddpg = build.span_table(train, 200000)
+    assert head == ("| method | seeds | 0-1k | 1k-2.5k | 2.5k-5k | 5k-10k | 10k-20k | 20k-50k | 50k-100k | 100k-150k "
+                    "| 150k-200k |")
+    cells = pwd.split(" | ")
+    assert cells[:2] == ["| PwD-MARL", "2"]
+    # 0-1k: seed 0's rows at 500 and 1,000 average 0.00375, seed 1's 0.20375; the seeds' mean 0.10375.
+    assert cells[2].startswith("0.104 [0.004, 0.204]")
+    assert maddpg == "| MADDPG | 1 | " + " | ".join(["0.100"] * 9) + " |"
+
+
+def test_the_span_table_joins_spans_some_run_has_no_row_in():
+    # Chunks of ~300 episodes (the cpu schedule's 12,000): 0-60, 60-150 and 150-300 are empty for seed 1.
+    train = [_online("pwd", 0, e, 0.5) for e in (200, 500, 1000, 2000, 4000, 7000, 10000, 12000)]
+    train += [_online("pwd", 1, e, 0.3) for e in (350, 700, 1100, 2500, 5000, 8000, 11000, 12000)]
+    head = build.span_table(train, 12000)[0]
+    assert head == "| method | seeds | 0-600 | 600-1.2k | 1.2k-3k | 3k-6k | 6k-9k | 9k-12k |"
+    assert build.span_table([], 12000) == []
