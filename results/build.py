@@ -146,12 +146,16 @@ def span_table(train: list[dict], target: int) -> list[str]:
     online rows whose ``episodes`` fall in the span (above its start, up to its end) averaged, then mean and 95%
     bootstrap interval over seeds. A row stands for the episodes of its chunk, so where chunks are longer than
     the early spans (the ``cpu`` schedule's first row comes after a few hundred episodes) a span in which some
-    run has no row is joined to the next: every cell then has a value of every seed of every method."""
+    run has no row is joined to the next: every cell then has a value of every seed of every method. Spans
+    beyond the episodes every run has reached (a program stopped part-way) are left out."""
     online = [r for r in train if r.get("phase") != "pretrain" and "charts/success_rate" in r]
     runs = {(r["algo"], r["seed"]) for r in online}
     if not runs:
         return []
-    edges = [round(f * target) for f in SPAN_EDGES]
+    reached = min(max(r["episodes"] for r in online if (r["algo"], r["seed"]) == run) for run in runs)
+    edges = [e for e in (round(f * target) for f in SPAN_EDGES) if e <= reached]  # a run stopped early: its spans
+    if len(edges) < 2:
+        return []
 
     def covered(lo: int, hi: int) -> bool:
         return {(r["algo"], r["seed"]) for r in online if lo < r["episodes"] <= hi} == runs

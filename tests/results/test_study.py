@@ -72,7 +72,7 @@ def test_build_makes_tables_csv_and_figures_from_raw_rows(tmp_path, capsys):
     tables = (tmp_path / "tables.md").read_text()
     assert "| PwD-MARL | final | 3 | 0.810 [" in tables and "0.890 / 0.912" in tables
     assert "| APF standard | 10 | 0.800 |" in tables
-    assert "| method | seeds | 0-150 | 150-12k |" in tables  # the span table: rows at 100 and 9,000 episodes
+    assert "| method | seeds | 0-150 | 150-9k |" in tables  # the span table: rows at 100 and 9,000 episodes
     assert "| MADDPG | 3 | 0.200 [0.200, 0.200] | 0.700 [0.700, 0.700] |" in tables
     lines = (tmp_path / "per_seed.csv").read_text().splitlines()
     assert len(lines) == 1 + len(rows) and lines[0].startswith("program,algo,seed,point")
@@ -175,3 +175,11 @@ def test_the_span_table_joins_spans_some_run_has_no_row_in():
     head = build.span_table(train, 12000)[0]
     assert head == "| method | seeds | 0-600 | 600-1.2k | 1.2k-3k | 3k-6k | 6k-9k | 9k-12k |"
     assert build.span_table([], 12000) == []
+
+
+def test_the_span_table_stops_at_the_episodes_every_run_reached():
+    train = [_online("pwd", 0, e, 0.5) for e in range(250, 10300, 250)]  # stopped at 10,250 of 200,000
+    train += [_online("maddpg", 0, e, 0.2) for e in range(250, 12300, 250)]
+    head = build.span_table(train, 200000)[0]
+    assert head == "| method | seeds | 0-1k | 1k-2.5k | 2.5k-5k | 5k-10k |"
+    assert build.span_table([_online("pwd", 0, 500, 0.5)], 200000) == []  # not one whole span yet
