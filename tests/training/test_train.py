@@ -92,6 +92,28 @@ def test_resume_at_every_chunk_equals_uninterrupted_run(program, uninterrupted, 
     assert times[-1][1] > times[-1][0]
 
 
+def test_stop_after_episodes_ends_after_the_evaluations_it_crossed_and_resumes_to_the_same_end(program, uninterrupted,
+                                                                                                  tmp_path, capsys):
+    full, _ = uninterrupted
+    run_dir = tmp_path / "first-part"
+    target = program.cfg.protocol.episodes  # 24 in the smoke preset, evaluated at 12
+    out = program.with_changes(run_dir=str(run_dir), stop_after_episodes=12).run()
+    assert out["stopped"] and out["signal"] is None
+    assert "stopped after --stop-after-episodes 12 (every run has trained as many)" in capsys.readouterr().err
+    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    last = {}
+    for r in rows:
+        if r["kind"] == "train" and r["phase"] == "online":
+            last[(r["algo"], r["seed"])] = r["episodes"]
+    assert len(last) == len(VARIANTS) and min(last.values()) >= 12 and min(last.values()) < target
+    assert {r["algo"] for r in rows if r.get("point") == "episodes_12"} == set(VARIANTS)
+    assert not any(r.get("point") == "final" for r in rows)
+    out = program.with_changes(run_dir=str(run_dir), resume=True).run()  # continued to the end: the same numbers
+    assert out["entries"] == full["entries"]
+    with pytest.raises(ValueError, match=r"stop_after_episodes .+ between 1 and protocol.episodes - 1 \(23\)"):
+        program.with_changes(stop_after_episodes=target)
+
+
 def _rows_without_times(run_dir):
     rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
     return [{k: v for k, v in r.items() if k not in ("wall_s", "run_s")} for r in rows]
@@ -385,8 +407,9 @@ def test_resume_says_which_flags_its_config_overrides(tmp_path, capsys):
     saved = RunConfig(preset="smoke", num_seeds=2, run_dir=str(run_dir))
     (run_dir / "config.json").write_text(json.dumps(dataclasses.asdict(saved)))
     cfg = parse(("pwd",), ["--resume", "--run-dir", str(run_dir), "--num-seeds", "5", "--preset=cpu",
-                           "--stop-after-seconds", "60"])
+                           "--stop-after-seconds", "60", "--stop-after-episodes", "5"])
     assert (cfg.num_seeds, cfg.preset, cfg.stop_after_seconds, cfg.resume) == (2, "smoke", 60.0, True)
+    assert cfg.stop_after_episodes == 5
     assert "ignoring --num-seeds, --preset" in capsys.readouterr().err
     parse(("pwd",), ["--resume", "--run-dir", str(run_dir)])
     assert "ignoring" not in capsys.readouterr().err

@@ -21,7 +21,8 @@ def _preset_from_argv(argv: list[str]) -> str:
     return "cpu"
 
 
-_RESUME_FLAGS = {"--resume", "--run-dir", "--run_dir", "--stop-after-seconds", "--stop_after_seconds"}
+_RESUME_FLAGS = {"--resume", "--run-dir", "--run_dir", "--stop-after-seconds", "--stop_after_seconds",
+                 "--stop-after-episodes", "--stop_after_episodes"}
 """The flags a resumed run takes from the command line; every other setting comes from its config.json."""
 
 
@@ -64,11 +65,11 @@ def parse(variants: tuple[str, ...], argv: list[str] | None = None, description:
         except (FileNotFoundError, ValueError) as e:
             raise SystemExit(f"error: --resume: {e}") from None
         cfg = dataclasses.replace(saved, arena=arena, resume=True, run_dir=cfg.run_dir,
-                                  stop_after_seconds=cfg.stop_after_seconds)
+                                  stop_after_seconds=cfg.stop_after_seconds, stop_after_episodes=cfg.stop_after_episodes)
         ignored = sorted({a.split("=", 1)[0] for a in argv if a.startswith("--")} - _RESUME_FLAGS)
         if ignored:
-            print(f"--resume: {path} sets this run; ignoring {', '.join(ignored)} (only --run-dir and "
-                  "--stop-after-seconds apply to a resumed run).", file=sys.stderr)
+            print(f"--resume: {path} sets this run; ignoring {', '.join(ignored)} (only --run-dir, "
+                  "--stop-after-seconds and --stop-after-episodes apply to a resumed run).", file=sys.stderr)
     try:
         return cfg.validate()
     except ValueError as e:

@@ -112,6 +112,10 @@ class RunConfig:
     """Continue the run folder from its last checkpoint (its config.json wins over other flags)."""
     stop_after_seconds: float | None = None
     """Checkpoint and exit once this much wall time has passed (for GPU commands with a time limit)."""
+    stop_after_episodes: int | None = None
+    """Checkpoint and exit once every run has trained this many online episodes (and been evaluated at the
+    points it crossed): the start of a long schedule, under that schedule's own exploration noise, which
+    decays over ``protocol.episodes``; ``--resume`` continues it."""
     shard: bool = False
     """Spread the runs over every device (a 1-D ``jax.sharding`` mesh named 'runs'); runs must divide evenly."""
     tensorboard: bool = False
@@ -145,6 +149,9 @@ class RunConfig:
             raise ValueError("num_seeds (--num-seeds) must be at least 1.")
         if self.stop_after_seconds is not None and self.stop_after_seconds <= 0:
             raise ValueError("stop_after_seconds (--stop-after-seconds) must be positive.")
+        if self.stop_after_episodes is not None and not 0 < self.stop_after_episodes < self.protocol.episodes:
+            raise ValueError(f"stop_after_episodes (--stop-after-episodes) must lie between 1 and protocol.episodes - 1 "
+                             f"({self.protocol.episodes - 1}): a run ends at protocol.episodes anyway.")
         if self.distributed and not self.shard:
             raise ValueError("--distributed needs --shard (the runs are spread over the processes' devices).")
         self.protocol.validate()
@@ -302,15 +309,20 @@ class Program:
         self.sharding = self._run_sharding() if config.shard else None
         self.programs = chunk_programs(self.learner, config.gpu_scheduling, self.sharding, config.gpu_dot_merger)
 
-    def _stopped(self, signum: int | None) -> dict:
+    def _stopped(self, signum: int | None, episodes: bool = False) -> dict:
         """What a run stopped early returns, after saying how to continue it.
 
-        ``signum``: the signal that stopped it (SIGINT, SIGTERM), or None for ``stop_after_seconds``.
+        ``signum``: the signal that stopped it (SIGINT, SIGTERM), or None for ``stop_after_seconds``, or for
+        ``stop_after_episodes`` where ``episodes``.
         """
         module = main_module()
         module = module if module is not None and module.startswith("training.") else "training.compare"
-        why = (f"stopped by {signal.Signals(signum).name}" if signum is not None
-               else f"stopped after --stop-after-seconds {self.cfg.stop_after_seconds:g}")
+        if signum is not None:
+            why = f"stopped by {signal.Signals(signum).name}"
+        elif episodes:
+            why = f"stopped after --stop-after-episodes {self.cfg.stop_after_episodes} (every run has trained as many)"
+        else:
+            why = f"stopped after --stop-after-seconds {self.cfg.stop_after_seconds:g}"
         print(f"{why}, checkpoint saved; continue with: python -m {module} --run-dir {self.run_dir} --resume",
               file=sys.stderr, flush=True)
         return {"stopped": True, "run_dir": str(self.run_dir), "signal": signum}
@@ -332,7 +344,7 @@ class Program:
         return NamedSharding(mesh, PartitionSpec("runs"))
 
     def with_changes(self, **changes) -> Program:
-        """The same compiled program with other run-folder settings (run_dir, resume, stop_after_seconds)."""
+        """The same compiled program with other run-folder settings (run_dir, resume, stop_after_seconds, ...)."""
         import copy
 
         other = copy.copy(self)
@@ -511,10 +523,12 @@ class Program:
                             host["done_points"] += [f"{point}:{i}" for i, c in enumerate(crossed) if c]
                     if time.time() - last_ckpt > p.checkpoint_seconds:
                         save()
-                    if stop_now() and episodes.min() < p.episodes:
+                    timed = stop_now()
+                    enough = cfg.stop_after_episodes is not None and episodes.min() >= cfg.stop_after_episodes
+                    if (timed or enough) and episodes.min() < p.episodes:
                         save()
                         bar.close()
-                        return self._stopped(signals.received)
+                        return self._stopped(signals.received, episodes=not timed)
                 bar.close()
                 evaluate("final")
                 host["phase"] = "done"
