@@ -87,20 +87,23 @@ def maddpg_curves(name: str, trains: dict[str, list[dict]], presets: dict[str, s
     """MADDPG's training rows for program ``name``'s curves when it trained no MADDPG of its own.
 
     MADDPG uses no demonstrations, so a program that leaves it out (``worse``, ``fewer``, ``paper_pwd``)
-    is drawn beside the MADDPG runs of a program on the same schedule: ``main`` if it is one, else the
-    first such program by name. None if the program has its own MADDPG rows, no rows at all, or no
-    program on its schedule has MADDPG (a program on the paper's schedule never borrows the ``cpu``
-    schedule's curves).
+    is drawn beside the MADDPG runs of a program on the same schedule: those that trained the most
+    episodes, ``main``'s among equals, else the first such program by name. None if the program has its
+    own MADDPG rows, no rows at all, or no program on its schedule has MADDPG (a program on the paper's
+    schedule never borrows the ``cpu`` schedule's curves).
     """
     own = trains[name]
     if not own or any(r["algo"] == "maddpg" for r in own):
         return []
-    for other in sorted(trains, key=lambda n: (n != "main", n)):
-        if other != name and presets[other] == presets[name]:
-            borrowed = [r for r in trains[other] if r["algo"] == "maddpg"]
-            if borrowed:
-                return borrowed
-    return []
+    candidates = {other: [r for r in trains[other] if r["algo"] == "maddpg"] for other in trains
+                  if other != name and presets[other] == presets[name]}
+    candidates = {other: rows for other, rows in candidates.items() if rows}
+    if not candidates:
+        return []
+    # The MADDPG runs that got furthest (a program stopped part-way, ``paper_early``, lends only if none
+    # went further), then main's, then by name.
+    best = min(candidates, key=lambda n: (-max(r["episodes"] for r in candidates[n]), n != "main", n))
+    return candidates[best]
 
 
 def protocol_episodes(program_dir: Path) -> int | None:

@@ -183,3 +183,14 @@ def test_the_span_table_stops_at_the_episodes_every_run_reached():
     head = build.span_table(train, 200000)[0]
     assert head == "| method | seeds | 0-1k | 1k-2.5k | 2.5k-5k | 5k-10k |"
     assert build.span_table([_online("pwd", 0, 500, 0.5)], 200000) == []  # not one whole span yet
+
+
+def test_a_program_borrows_the_maddpg_runs_that_trained_furthest():
+    rows = lambda algo, last: [_online(algo, 0, e, 0.5) for e in (100, last)]  # noqa: E731
+    trains = {"paper_pwd": rows("pwd", 200000), "paper_early": rows("maddpg", 10000) + rows("pwd", 10000),
+              "paper_maddpg": rows("maddpg", 200000), "main": rows("maddpg", 12000)}
+    presets = {"paper_pwd": "paper", "paper_early": "paper", "paper_maddpg": "paper", "main": "cpu"}
+    assert build.maddpg_curves("paper_pwd", trains, presets) == trains["paper_maddpg"]
+    del trains["paper_maddpg"], presets["paper_maddpg"]
+    assert build.maddpg_curves("paper_pwd", trains, presets) == rows("maddpg", 10000)  # the only one on its schedule
+    assert build.maddpg_curves("paper_early", trains, presets) == []  # it has its own
