@@ -33,11 +33,17 @@ def totals(metrics: Path) -> dict:
     return {"pretrain_steps": c["protocol"]["pretrain_steps"], "episodes": c["protocol"]["episodes"]}
 
 
-def rates(rows: list[dict]) -> dict:
-    """Seconds per pretraining update and per online env step of one run, and the mean episode length so far."""
+def rates(rows: list[dict], seed: int | None = None) -> dict:
+    """Seconds per pretraining update and per online env step of one run (the first, or the first of seed
+    ``seed``), and the mean episode length so far."""
     train = [r for r in rows if r.get("kind") == "train" and "run_s" in r]
     if not train:
         raise SystemExit("no train rows with run_s: give the metrics.jsonl of a run made since commit c5ee3ae")
+    if seed is not None:
+        seeds = sorted({r["seed"] for r in train})
+        train = [r for r in train if r["seed"] == seed]
+        if not train:
+            raise SystemExit(f"no train rows of seed {seed} (the file has seeds {', '.join(map(str, seeds))})")
     first = (train[0]["algo"], train[0]["seed"])
     train = [r for r in train if (r["algo"], r["seed"]) == first]  # one run: the program's runs share its clock
     out: dict = {"run": f"{first[0]} seed {first[1]}"}
@@ -72,6 +78,8 @@ def project(r: dict, t: dict) -> list[tuple[str, float]]:
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("metrics", type=Path, help="a run folder's metrics.jsonl")
+    ap.add_argument("--seed", type=int, default=None,
+                    help="the run of this seed, where one file holds several (default: the file's first run)")
     args = ap.parse_args(argv)
     if not args.metrics.is_file():
         raise SystemExit(f"no file {args.metrics}: give a run folder's metrics.jsonl")
@@ -79,7 +87,7 @@ def main(argv=None) -> None:
         rows = [json.loads(line) for line in args.metrics.read_text().splitlines() if line.strip()]
     except ValueError as e:
         raise SystemExit(f"{args.metrics} is not JSON lines ({e})") from None
-    r, t = rates(rows), totals(args.metrics)
+    r, t = rates(rows, args.seed), totals(args.metrics)
     note = ""
     if r.get("pretrained") == 0:  # online with no pretraining done: the method has none (MADDPG, MARLwD)
         t["pretrain_steps"], note = 0, " (this run's method does not pretrain)"

@@ -70,3 +70,14 @@ def test_a_method_without_pretraining_is_projected_from_its_online_rows(tmp_path
     assert f"| whole run, L = 40 (measured) | {200_000 * 40 * 0.0005 / 60:.1f} min |" in out
     # A pretraining method still needs its pretraining rate.
     assert pp.project(pp.rates(online), {"pretrain_steps": 300_000, "episodes": 200_000}) == []
+
+
+def test_a_seed_picks_its_run_from_a_file_of_several():
+    # A second seed's rows appended (results/raw/paper_pwd/ pools seeds): twice as slow online.
+    second = [r | {"seed": 1, "run_s": 2 * r["run_s"]} for r in rows() if r["algo"] == "pwd" and r["kind"] == "train"]
+    both = rows() + second
+    assert pp.rates(both)["online_s_per_step"] == pytest.approx(2.0 / 4_000)  # the first run
+    assert pp.rates(both, seed=1)["online_s_per_step"] == pytest.approx(4.0 / 4_000)
+    assert pp.rates(both, seed=1)["run"] == "pwd seed 1"
+    with pytest.raises(SystemExit, match=r"no train rows of seed 7 \(the file has seeds 0, 1\)"):
+        pp.rates(both, seed=7)
