@@ -61,15 +61,15 @@ def eval_rows(program_dir: Path, kind: str = "eval") -> list[dict]:
         raise SystemExit(str(e)) from None
 
 
-def online_rows(program_dir: Path) -> list[dict]:
-    """The program's online training rows, each run's up to the chunk in which it reached its episodes.
+def online_rows(program_dir: Path, target: int | None) -> list[dict]:
+    """The program's online training rows, each run's up to the chunk in which it reached its protocol's
+    episodes ``target`` (all of them where None: a program without a config.json).
 
     Before the runner's fix (session 3) a run that had finished kept writing rows, with zeros for its
     episode statistics, while the program's slower runs finished: those rows are not training and are
     left out here (the raw files stay as they were written).
     """
     rows = eval_rows(program_dir, "train")
-    target = protocol_episodes(program_dir)
     if not rows or target is None:
         return rows
     kept, finished = [], set()
@@ -106,16 +106,10 @@ def maddpg_curves(name: str, trains: dict[str, list[dict]], presets: dict[str, s
     return candidates[best]
 
 
-def protocol_episodes(program_dir: Path) -> int | None:
-    """The online episodes a program's protocol asks for (its config.json), None if it has no config."""
-    config = program_dir / "config.json"
-    return json.loads(config.read_text()).get("protocol", {}).get("episodes") if config.is_file() else None
-
-
-def preset(program_dir: Path) -> str | None:
-    """The preset a program ran (its config.json), None if it has none."""
-    config = program_dir / "config.json"
-    return json.loads(config.read_text()).get("preset") if config.is_file() else None
+def config(program_dir: Path) -> dict:
+    """A program's config.json (its preset, its protocol's episodes), empty if it has none."""
+    path = program_dir / "config.json"
+    return json.loads(path.read_text()) if path.is_file() else {}
 
 
 def summary(rows: list[dict]) -> dict[tuple[str, str], list[dict]]:
@@ -151,17 +145,22 @@ def span_table(train: list[dict], target: int) -> list[str]:
     the early spans (the ``cpu`` schedule's first row comes after a few hundred episodes) a span in which some
     run has no row is joined to the next: every cell then has a value of every seed of every method. Spans
     beyond the episodes every run has reached (a program stopped part-way) are left out."""
-    online = [r for r in train if r.get("phase") != "pretrain" and "charts/success_rate" in r]
-    runs = {(r["algo"], r["seed"]) for r in online}
-    if not runs:
+    by_run: dict[tuple[str, int], list[dict]] = {}
+    for r in train:
+        if r.get("phase") != "pretrain" and "charts/success_rate" in r:
+            by_run.setdefault((r["algo"], r["seed"]), []).append(r)
+    if not by_run:
         return []
-    reached = min(max(r["episodes"] for r in online if (r["algo"], r["seed"]) == run) for run in runs)
+    reached = min(max(r["episodes"] for r in rows) for rows in by_run.values())
     edges = [e for e in (round(f * target) for f in SPAN_EDGES) if e <= reached]  # a run stopped early: its spans
     if len(edges) < 2:
         return []
 
+    def in_span(rows: list[dict], lo: int, hi: int) -> list[float]:
+        return [r["charts/success_rate"] for r in rows if lo < r["episodes"] <= hi]
+
     def covered(lo: int, hi: int) -> bool:
-        return {(r["algo"], r["seed"]) for r in online if lo < r["episodes"] <= hi} == runs
+        return all(in_span(rows, lo, hi) for rows in by_run.values())
 
     i = 1
     while i < len(edges) - 1:  # join a span some run has no row in to the next one
@@ -174,12 +173,11 @@ def span_table(train: list[dict], target: int) -> list[str]:
     spans = list(itertools.pairwise(edges))
     lines = ["| method | seeds | " + " | ".join(f"{_count(lo)}-{_count(hi)}" for lo, hi in spans) + " |",
              "|" + " --- |" * (2 + len(spans))]
-    for algo in [a for a in NAMES if any(r[0] == a for r in runs)]:
-        seeds = sorted(s for a, s in runs if a == algo)
+    for algo in [a for a in NAMES if any(run[0] == a for run in by_run)]:
+        seeds = sorted(s for a, s in by_run if a == algo)
         cells = []
         for lo, hi in spans:
-            per_seed = [[r["charts/success_rate"] for r in online
-                         if r["algo"] == algo and r["seed"] == seed and lo < r["episodes"] <= hi] for seed in seeds]
+            per_seed = [in_span(by_run[(algo, seed)], lo, hi) for seed in seeds]
             cells.append(summary_cell(summary_stats([sum(v) / len(v) for v in per_seed])) if all(per_seed) else "-")
         lines.append(f"| {NAMES[algo]} | {len(seeds)} | " + " | ".join(cells) + " |")
     return lines
@@ -196,8 +194,11 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"no raw numbers under {raw}: run results/study.py first.")
     out.mkdir(parents=True, exist_ok=True)
     by_program = {p.name: eval_rows(p) for p in programs}
-    presets = {name: preset(raw / name) for name in by_program}
-    trains = {name: online_rows(raw / name) for name in by_program}
+    configs = {name: config(raw / name) for name in by_program}
+    presets = {name: c.get("preset") for name, c in configs.items()}
+    targets = {name: c.get("protocol", {}).get("episodes") for name, c in configs.items()}
+    trains = {name: online_rows(raw / name, targets[name]) for name in by_program}
+    curves = {name: trains[name] + maddpg_curves(name, trains, presets) for name in by_program}
     try:  # the header names the raw folder as the repository does, or as given
         shown = raw.resolve().relative_to(HERE.parent)
     except ValueError:
@@ -218,8 +219,7 @@ def main(argv: list[str] | None = None) -> int:
         points = list(dict.fromkeys(r["point"] for r in rows))
         paper = name == "main" or presets[name] == "paper"  # the paper's numbers beside ours
         lines += [f"## Program `{name}`", "", *table(rows, points, paper), ""]
-        target = protocol_episodes(raw / name)
-        spans = span_table(trains[name] + maddpg_curves(name, trains, presets), target) if target else []
+        spans = span_table(curves[name], targets[name]) if targets[name] else []
         if spans:
             lines += ["Success of the exploring (noisy) training episodes, by span of training episodes (each seed's "
                       "training rows in the span averaged; mean and 95% bootstrap interval over seeds):", "", *spans, ""]
@@ -232,10 +232,10 @@ def main(argv: list[str] | None = None) -> int:
                 w.writerow([name, r["algo"], r["seed"], r["point"], r["episodes"], *(r[f"eval/{m}"] for m in METRICS)])
     figures = 0
     for name, rows in by_program.items():
-        train = trains[name] + maddpg_curves(name, trains, presets)
         for fig_name, fig_rows, kw in (
-                (f"curves_{name}.png", train, dict(metrics=("charts/success_rate", "charts/episode_return"), bins=BINS,
-                                                   title=f"program {name}: training (exploring) episodes")),
+                (f"curves_{name}.png", curves[name],
+                 dict(metrics=("charts/success_rate", "charts/episode_return"), bins=BINS,
+                      title=f"program {name}: training (exploring) episodes")),
                 (f"eval_{name}.png", rows, dict(title=f"program {name}: noise-free evaluations"))):
             if fig_rows:
                 fig = plot(fig_rows, **kw)
