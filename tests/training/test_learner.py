@@ -2,6 +2,8 @@
 minibatches come from."""
 
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -205,3 +207,53 @@ def test_with_action_is_a_slice_update_written_as_a_select(env):
         want = jax.grad(lambda x, a, i=i: jnp.sum(jnp.sin(a.at[:, i].set(x)) * a), (0, 1))(a_i, a)
         for got, exp in zip(g, want, strict=True):
             np.testing.assert_array_equal(got, exp)
+
+
+def _same(a, b):
+    return all(jnp.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True))
+
+
+def test_critic_warmup_holds_the_actors_for_its_first_online_updates(env):
+    """With ``critic_warmup`` 3 after 5 pretraining updates, the first three online updates train the critics
+    only; the fourth moves the actors too. Without it, the first update already moves them."""
+    cfg = LearnerConfig(hidden=(8,), buffer_size=64, batch_size=16, learning_starts=16, critic_warmup=3)
+    learner = Learner(env, cfg)
+    ts = jax.jit(learner.init)(jax.random.PRNGKey(0), VARIANTS["pwd"])
+    rows = jax.tree.map(lambda x: jax.random.uniform(jax.random.PRNGKey(2), (16,) + x.shape).astype(x.dtype),
+                        learner.example)
+    ts = ts.replace(buffer=rb.add(ts.buffer, rows), pretrain_steps=jnp.int32(5),
+                    nets=ts.nets.replace(updates=jnp.int32(5)))  # as if pretraining had made 5 updates
+    start = ts.nets
+    chunk = jax.jit(learner.online_chunk, static_argnums=2)
+    for i in range(4):
+        ts, _ = chunk(ts, None, 1, 10**9)
+        assert int(ts.nets.updates) == 6 + i  # the critics learn at every iteration
+        assert not _same(ts.nets.critic, start.critic) and not _same(ts.nets.target_critic, start.target_critic)
+        held = i < 3
+        assert _same(ts.nets.actor, start.actor) == held, i
+        assert _same(ts.nets.target_actor, start.target_actor) == held, i
+        assert _same(ts.nets.actor_opt, start.actor_opt) == held, i
+    plain = Learner(env, dataclasses.replace(cfg, critic_warmup=0))
+    first, _ = jax.jit(plain.online_chunk, static_argnums=2)(ts.replace(nets=start), None, 1, 10**9)
+    assert not _same(first.nets.actor, start.actor)
+
+
+def test_start_online_zeroes_adam_only_when_asked(env):
+    """``online_fresh_optimizer``: the online phase starts from ``optax.adam``'s initial state; off, from pretraining's."""
+    cfg = LearnerConfig(hidden=(8,), buffer_size=64, batch_size=16)
+    learner = Learner(env, cfg)
+    ts = jax.jit(learner.init)(jax.random.PRNGKey(0), VARIANTS["pwd"])
+    demos = rb.add(ts.buffer, jax.tree.map(lambda x: jax.random.uniform(jax.random.PRNGKey(1), (32,) + x.shape)
+                                           .astype(x.dtype), learner.example))
+    trained, _ = jax.jit(learner.pretrain_chunk, static_argnums=2)(ts, demos, 3)
+    assert int(trained.nets.actor_opt[0].count[0]) == 3
+    assert learner.start_online(trained) is trained
+    fresh = Learner(env, dataclasses.replace(cfg, online_fresh_optimizer=True)).start_online(trained)
+    assert _same(fresh.nets.actor, trained.nets.actor) and _same(fresh.nets.critic, trained.nets.critic)
+    vinit = jax.vmap(learner.opt.init)
+    nets = trained.nets
+    for got, want in ((fresh.nets.actor_opt, vinit(nets.actor)), (fresh.nets.critic_opt, vinit(nets.critic))):
+        assert jax.tree.structure(got) == jax.tree.structure(want)
+        for x, y in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+            assert x.dtype == y.dtype and x.shape == y.shape
+            np.testing.assert_array_equal(x, y)

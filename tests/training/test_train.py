@@ -114,6 +114,30 @@ def test_stop_after_episodes_ends_after_the_evaluations_it_crossed_and_resumes_t
         program.with_changes(stop_after_episodes=target)
 
 
+def test_online_fresh_optimizer_starts_adam_over_after_pretraining(program, tmp_path):
+    """With ``--learner.online-fresh-optimizer`` the runs' Adam step counts, read from the checkpoint, are their
+    online updates alone; without it (the paper's way), they count the 40 pretraining updates too."""
+    import copy
+
+    def counts(prog, run_dir):
+        prog.with_changes(run_dir=str(run_dir), stop_after_episodes=12).run()
+        keys = jax.vmap(jax.random.PRNGKey)(jnp.array([s for _, s in prog.runs]))
+        ts, host = checkpoint.load(run_dir / "checkpoints" / "state.npz", prog.programs.init(keys, prog.switches))
+        assert host["phase"] == "online"
+        return (np.asarray(ts.nets.actor_opt[0].count[:, 0]), np.asarray(ts.nets.critic_opt[0].count[:, 0]),
+                np.asarray(ts.nets.updates), np.asarray(ts.pretrain_steps))
+
+    fresh = copy.copy(program)
+    fresh.learner = copy.copy(program.learner)  # start_online reads the config; the compiled chunks are shared
+    fresh.learner.cfg = dataclasses.replace(program.learner.cfg, online_fresh_optimizer=True)
+    actor, critic, updates, pre = counts(fresh, tmp_path / "fresh")
+    assert pre.max() == 40 and np.all(updates > pre)  # pretrained runs made online updates since
+    np.testing.assert_array_equal(actor, updates - pre)
+    np.testing.assert_array_equal(critic, updates - pre)
+    actor, _, updates, _ = counts(program, tmp_path / "carried")
+    np.testing.assert_array_equal(actor, updates)
+
+
 def _rows_without_times(run_dir):
     rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
     return [{k: v for k, v in r.items() if k not in ("wall_s", "run_s")} for r in rows]

@@ -83,6 +83,15 @@ class LearnerConfig:
     32 online samples together, and MARLwD ended at 0.740 instead of 0.826 (3 CPU seeds each;
     results/README.md); off, it ends at 0.835."""
 
+    critic_warmup: int = 0
+    """Online updates, counted from the first, that train only the critics: the actors, and their targets,
+    stay as pretraining left them until the critics have met the online phase's own transitions. Not in
+    the paper (0); a diagnostic of why pretrained policies lose most of their success in their first
+    online episodes (``results/README.md``)."""
+    online_fresh_optimizer: bool = False
+    """Start Adam afresh (moments and step count zero) for the online phase, instead of carrying over the
+    state pretraining left. Not in the paper (off); the same diagnostic as ``critic_warmup``."""
+
     def validate(self) -> LearnerConfig:
         checks = [
             (all(h > 0 for h in self.hidden) and self.hidden, "hidden must list positive layer sizes"),
@@ -99,6 +108,7 @@ class LearnerConfig:
             (self.alpha_critic >= 0 and self.alpha_actor >= 0, "alpha_critic and alpha_actor must be >= 0"),
             (self.beta_form in ("paper", "td3bc"), "beta_form must be 'paper' or 'td3bc'"),
             (self.demo_batch >= 1, "demo_batch must be at least 1"),
+            (self.critic_warmup >= 0, "critic_warmup must be >= 0"),
         ]
         for ok, msg in checks:
             if not ok:
@@ -328,7 +338,8 @@ class Learner:
             return batch, None
         return batch, self._scaled(rb.gather(bc_source, rb.indices(demo_bits, bc_source.size)))
 
-    def update(self, nets: Nets, batch: rb.Transition, bc_batch: rb.Transition | None, w: Weights, keep=True):
+    def update(self, nets: Nets, batch: rb.Transition, bc_batch: rb.Transition | None, w: Weights, keep=True,
+               actor_keep=None):
         """One update of every agent's actor and critic, each on its own minibatch, then soft targets.
 
         Returns the new networks and the agents' mean losses, one vector in the order of ``LOSS_METRICS``
@@ -338,16 +349,18 @@ class Learner:
         demonstration minibatch (MARLwD's online phase). Batches come from :meth:`sample`.
         ``keep`` (a traced bool): where false, the networks come back unchanged (``optim`` says why the
         step selects its own results rather than this method selecting between old and new networks).
+        ``actor_keep`` (None: ``keep``): the same for the actor and its target alone (``critic_warmup``).
         """
         ga, gc, per_agent = jax.vmap(self._agent_losses, in_axes=(0, 0, 0, 0, 0, None, 0, None))(
             jnp.arange(self.n), nets.actor, nets.critic, batch, bc_batch, nets.target_actor, nets.target_critic, w)
         keep = jnp.asarray(keep, bool)
+        actor_keep = keep if actor_keep is None else jnp.asarray(actor_keep, bool)
         step = jax.vmap(functools.partial(optim.step, lr=self.cfg.lr), in_axes=(0, 0, 0, None))
-        actor, actor_opt = step(ga, nets.actor_opt, nets.actor, keep)
+        actor, actor_opt = step(ga, nets.actor_opt, nets.actor, actor_keep)
         critic, critic_opt = step(gc, nets.critic_opt, nets.critic, keep)
         tau = self.cfg.tau
         new = Nets(actor=actor, critic=critic, actor_opt=actor_opt, critic_opt=critic_opt,
-                   target_actor=optim.soft_update(nets.target_actor, actor, keep, tau),
+                   target_actor=optim.soft_update(nets.target_actor, actor, actor_keep, tau),
                    target_critic=optim.soft_update(nets.target_critic, critic, keep, tau),
                    updates=nets.updates + keep.astype(jnp.int32))
         return new, jnp.mean(per_agent, axis=0)
@@ -385,22 +398,41 @@ class Learner:
         ts = ts.replace(key=key, nets=nets, pretrain_steps=ts.pretrain_steps + steps * on.astype(jnp.int32))
         return ts, loss_metrics(total / steps)
 
+    def start_online(self, ts: TrainState) -> TrainState:
+        """The state the online phase starts from: pretraining's, with Adam's state zeroed if ``online_fresh_optimizer``.
+
+        Zeros are ``optax.adam``'s initial state (count, mu, nu), so the first online step is Adam's first.
+        """
+        if not self.cfg.online_fresh_optimizer:
+            return ts
+        nets = ts.nets
+        return ts.replace(nets=nets.replace(actor_opt=jax.tree.map(jnp.zeros_like, nets.actor_opt),
+                                            critic_opt=jax.tree.map(jnp.zeros_like, nets.critic_opt)))
+
     def noise_std(self, episodes, total_episodes):
         frac = jnp.clip(episodes / jnp.maximum(total_episodes, 1), 0.0, 1.0)
         return self.cfg.noise_start + frac * (self.cfg.noise_end - self.cfg.noise_start)
 
-    def _updates(self, nets: Nets, batches, w: Weights, learn):
+    def _updates(self, nets: Nets, batches, w: Weights, learn, pretrain_steps):
         """One update per minibatch of ``batches`` (leading axis: ``updates_per_iteration``), kept only where ``learn``.
 
         A run that does not learn yet computes its updates and drops them (a select, not a branch: on a
         GPU a branch, or a loop with a traced trip count, waits for the device once per iteration).
+        ``pretrain_steps``: the run's pretraining updates, which ``nets.updates`` counts too; the online
+        updates after them count towards ``critic_warmup``.
         """
-        k = self.cfg.updates_per_iteration
+        k, warmup = self.cfg.updates_per_iteration, self.cfg.critic_warmup
+
+        def one(nets, b):
+            # Static: without a warm-up the actors learn where the critics do, and the program is the one it was.
+            actor_keep = None if warmup == 0 else learn & (nets.updates - pretrain_steps >= warmup)
+            return self.update(nets, *b, w, learn, actor_keep)
+
         if k == 0:  # ``batches`` holds one unused minibatch
             return nets, jnp.zeros(len(LOSS_METRICS))
         if k == 1:
-            return self.update(nets, *jax.tree.map(lambda x: x[0], batches), w, learn)
-        nets, met = jax.lax.scan(lambda nets, b: self.update(nets, *b, w, learn), nets, batches)
+            return one(nets, jax.tree.map(lambda x: x[0], batches))
+        nets, met = jax.lax.scan(one, nets, batches)
         return nets, jnp.mean(met, axis=0)
 
     def online_chunk(self, ts: TrainState, demos: rb.BufferState | None, iterations: int, total_episodes):
@@ -463,7 +495,7 @@ class Learner:
             # Only the networks are frozen once a run has its episodes: masking the buffer would copy it.
             sampled = ts.buffer if cfg.sample_first else buffer
             learn = active & (sampled.size >= jnp.maximum(cfg.learning_starts, cfg.batch_size))
-            nets, met = self._updates(ts.nets, batches, w, learn)
+            nets, met = self._updates(ts.nets, batches, w, learn, ts.pretrain_steps)
             new = ts.replace(
                 nets=nets, env_state=env_state, buffer=buffer,
                 iterations=ts.iterations + active.astype(jnp.int32),

@@ -496,6 +496,7 @@ class Program:
                             return self._stopped(signals.received)
                     bar.close()
                     evaluate("pretrain", pretrains)
+                ts = self.learner.start_online(ts)  # the same for every run, so it needs no vmap
                 host["phase"] = "online"
                 save()
 
