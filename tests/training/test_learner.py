@@ -215,7 +215,7 @@ def _same(a, b):
 
 def test_critic_warmup_holds_the_actors_for_its_first_online_updates(env):
     """With ``critic_warmup`` 3 after 5 pretraining updates, the first three online updates train the critics
-    only; the fourth moves the actors too. Without it, the first update already moves them."""
+    only; the fourth moves the actors too (without a warm-up the first does: the other tests' chunks)."""
     cfg = LearnerConfig(hidden=(8,), buffer_size=64, batch_size=16, learning_starts=16, critic_warmup=3)
     learner = Learner(env, cfg)
     ts = jax.jit(learner.init)(jax.random.PRNGKey(0), VARIANTS["pwd"])
@@ -233,9 +233,6 @@ def test_critic_warmup_holds_the_actors_for_its_first_online_updates(env):
         assert _same(ts.nets.actor, start.actor) == held, i
         assert _same(ts.nets.target_actor, start.target_actor) == held, i
         assert _same(ts.nets.actor_opt, start.actor_opt) == held, i
-    plain = Learner(env, dataclasses.replace(cfg, critic_warmup=0))
-    first, _ = jax.jit(plain.online_chunk, static_argnums=2)(ts.replace(nets=start), None, 1, 10**9)
-    assert not _same(first.nets.actor, start.actor)
 
 
 def test_start_online_zeroes_adam_only_when_asked(env):
