@@ -496,7 +496,7 @@ class Program:
                             return self._stopped(signals.received)
                     bar.close()
                     evaluate("pretrain", pretrains)
-                ts = self.learner.start_online(ts)  # the same for every run, so it needs no vmap
+                ts = self.learner.start_online(ts)  # the same for every run: no vmap; zeros_like keeps the sharding
                 host["phase"] = "online"
                 save()
 
