@@ -235,6 +235,7 @@ def test_critic_warmup_holds_the_actors_for_its_first_online_updates(env):
         assert _same(ts.nets.actor_opt, start.actor_opt) == held, i
 
 
+@pytest.mark.slow  # CI's 15 minutes: tests/training/test_train.py checks the option end to end, through the runner
 def test_start_online_zeroes_adam_only_when_asked(env):
     """``online_fresh_optimizer``: the online phase starts from ``optax.adam``'s initial state; off, from pretraining's."""
     cfg = LearnerConfig(hidden=(8,), buffer_size=64, batch_size=16)
