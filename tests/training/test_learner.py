@@ -48,6 +48,11 @@ def test_online_chunk_writes_the_buffer_in_place(env, num_envs, updates, sample_
     assert not stacked_out, stacked_out[:3]
 
 
+def _same(a, b):
+    """Whether two trees hold the same arrays, bit for bit."""
+    return all(jnp.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True))
+
+
 @pytest.mark.parametrize("sample_first", [False, pytest.param(True, marks=pytest.mark.slow)])  # the GPU option: slow
 def test_sample_first_leaves_the_new_transition_out_of_its_own_update(env, sample_first):
     """Two runs alike but for their env states make different transitions in one iteration.
@@ -68,8 +73,7 @@ def test_sample_first_leaves_the_new_transition_out_of_its_own_update(env, sampl
     b, _ = chunk(other, None, 1, 10**9)
     assert int(a.nets.updates) == int(b.nets.updates) == 1
     assert not jnp.array_equal(a.buffer.data.obs[16], b.buffer.data.obs[16])  # the transitions differ
-    same = all(jnp.array_equal(x, y) for x, y in zip(jax.tree.leaves(a.nets), jax.tree.leaves(b.nets), strict=True))
-    assert same == sample_first
+    assert _same(a.nets, b.nets) == sample_first
 
 
 def test_online_chunk_statistics_add_up(env):
@@ -207,10 +211,6 @@ def test_with_action_is_a_slice_update_written_as_a_select(env):
         want = jax.grad(lambda x, a, i=i: jnp.sum(jnp.sin(a.at[:, i].set(x)) * a), (0, 1))(a_i, a)
         for got, exp in zip(g, want, strict=True):
             np.testing.assert_array_equal(got, exp)
-
-
-def _same(a, b):
-    return all(jnp.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True))
 
 
 def test_critic_warmup_holds_the_actors_for_its_first_online_updates(env):

@@ -114,6 +114,14 @@ def test_stop_after_episodes_ends_after_the_evaluations_it_crossed_and_resumes_t
         program.with_changes(stop_after_episodes=target)
 
 
+def _checkpointed(program, run_dir):
+    """The state in ``run_dir``'s checkpoint, read as --resume reads it, its host record and a fresh state."""
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.array([s for _, s in program.runs]))
+    fresh = program.programs.init(keys, program.switches)
+    saved, host = checkpoint.load(run_dir / "checkpoints" / "state.npz", fresh)
+    return saved, host, fresh
+
+
 def test_online_fresh_optimizer_starts_adam_over_after_pretraining(program, tmp_path):
     """With ``--learner.online-fresh-optimizer`` the runs' Adam step counts, read from the checkpoint, are their
     online updates alone; without it (the paper's way), they count the 40 pretraining updates too."""
@@ -121,8 +129,7 @@ def test_online_fresh_optimizer_starts_adam_over_after_pretraining(program, tmp_
 
     def counts(prog, run_dir):
         prog.with_changes(run_dir=str(run_dir), stop_after_episodes=12).run()
-        keys = jax.vmap(jax.random.PRNGKey)(jnp.array([s for _, s in prog.runs]))
-        ts, host = checkpoint.load(run_dir / "checkpoints" / "state.npz", prog.programs.init(keys, prog.switches))
+        ts, host, _ = _checkpointed(prog, run_dir)
         assert host["phase"] == "online"
         return (np.asarray(ts.nets.actor_opt[0].count[:, 0]), np.asarray(ts.nets.critic_opt[0].count[:, 0]),
                 np.asarray(ts.nets.updates), np.asarray(ts.pretrain_steps))
@@ -358,9 +365,7 @@ def test_load_policy_and_replay_a_trained_run(program, uninterrupted, tmp_path):
     assert not np.allclose(a, np.asarray(maddpg(obs)))
     # The actor is the run's trained one: the whole checkpoint read back (checkpoint.load, as --resume reads it)
     # gives the same actions through the learner, and a fresh run's actors do not.
-    keys = jax.vmap(jax.random.PRNGKey)(jnp.array([s for _, s in program.runs]))
-    fresh = program.programs.init(keys, program.switches)
-    saved, _ = checkpoint.load(run_dir / "checkpoints" / "state.npz", fresh)
+    saved, _, fresh = _checkpointed(program, run_dir)
     r = program.runs.index(("pwd", 0))
     trained, untrained = (jax.tree.map(lambda x: x[r], ts.nets.actor) for ts in (saved, fresh))
     np.testing.assert_allclose(a, np.asarray(program.learner.act(trained, obs)), rtol=1e-6, atol=1e-6)
