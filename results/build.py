@@ -48,7 +48,8 @@ PAPER = {
     "pwd_no_bc": (0.882, 0.901), "pwd_no_rl": (0.841, 0.874), "pwd_no_overfitting": (0.867, 0.872),
 }
 NAMES = {"pwd": "PwD-MARL", "maddpg": "MADDPG", "svl": "SVL-MARL", "marlwd": "MARLwD", "pwd_no_bc": "PwD no BC",
-         "pwd_no_rl": "PwD no RL", "pwd_no_overfitting": "PwD no overfitting"}
+         "pwd_no_rl": "PwD no RL", "pwd_no_overfitting": "PwD no overfitting",
+         "pwd_online_bc": "PwD + online BC (not in the paper)"}
 
 
 def eval_rows(program_dir: Path, kind: str = "eval") -> list[dict]:

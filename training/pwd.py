@@ -16,6 +16,12 @@ The ablations are this method minus one switch:
     pwd_no_rl            the actor is pretrained with beta * BC alone (the critic still is)
     pwd_no_overfitting   the critic is pretrained without the L2 term
 
+One variant beyond the paper, left out of ``training.compare``'s default set and of ``results/study.py``:
+
+    pwd_online_bc        PwD's pretraining, then MARLwD's online updates (its Q-filtered BC term and its
+                         demonstrations in the TD minibatch, ``training/marlwd.py``) instead of MADDPG's:
+                         does keeping the demonstrations online keep what pretraining taught?
+
     python -m training.pwd                                # the CPU default: makes demos, pretrains, trains, evaluates
     python -m training.pwd --preset paper                 # the paper's protocol (GPU)
     python -m training.pwd --variants pwd pwd_no_bc pwd_no_rl pwd_no_overfitting --num-seeds 10
@@ -32,7 +38,13 @@ VARIANTS = {
     "pwd_no_overfitting": _PWD.replace(pretrain_l2=0.0),
 }
 
+EXTENSIONS = {"pwd_online_bc": _PWD.replace(online_demo=1.0)}
+"""Variants that are not the paper's (``training.variants.PAPER`` holds those): trained only when named."""
+
+FAMILY = (*VARIANTS, *EXTENSIONS)
+"""What ``python -m training.pwd --variants`` accepts."""
+
 if __name__ == "__main__":
     from training.core.cli import main
 
-    main(("pwd",), __doc__, family=tuple(VARIANTS))
+    main(("pwd",), __doc__, family=FAMILY)

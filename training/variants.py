@@ -1,11 +1,16 @@
-"""Every method's switches by name: the variants that ``--variants`` accepts."""
+"""Every method's switches by name: the variants that ``--variants`` accepts.
+
+``PAPER``: the paper's methods and ablations (``training.compare``'s default set and ``results/study.py``'s);
+``VARIANTS``: those and the extensions (``training.pwd.EXTENSIONS``), trained only when named.
+"""
 
 import jax
 import jax.numpy as jnp
 
 from training import maddpg, marlwd, pwd, svl
 
-VARIANTS = {**pwd.VARIANTS, **maddpg.VARIANTS, **svl.VARIANTS, **marlwd.VARIANTS}
+PAPER = {**pwd.VARIANTS, **maddpg.VARIANTS, **svl.VARIANTS, **marlwd.VARIANTS}
+VARIANTS = {**PAPER, **pwd.EXTENSIONS}
 
 
 def stacked(names):

@@ -320,9 +320,9 @@ def test_an_entry_point_trains_its_own_methods_and_points_elsewhere_for_others()
     from training import maddpg, pwd
     from training.core.cli import parse
 
-    family = tuple(pwd.VARIANTS)
-    assert parse(("pwd",), ["--preset", "smoke", "--variants", "pwd", "pwd_no_bc"], family=family).variants == (
-        "pwd", "pwd_no_bc")
+    family = pwd.FAMILY
+    assert parse(("pwd",), ["--preset", "smoke", "--variants", "pwd", "pwd_no_bc", "pwd_online_bc"],
+                 family=family).variants == ("pwd", "pwd_no_bc", "pwd_online_bc")
     with pytest.raises(SystemExit, match="trains maddpg; to train pwd .*training.compare --variants pwd"):
         parse(("maddpg",), ["--preset", "smoke", "--variants", "pwd"], family=tuple(maddpg.VARIANTS))
     with pytest.raises(SystemExit, match="unknown variant"):  # a typo is named as one, not sent elsewhere

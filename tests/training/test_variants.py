@@ -2,8 +2,9 @@
 
 import pytest
 
+from training import pwd
 from training.core.learner import Learner
-from training.variants import VARIANTS
+from training.variants import PAPER, VARIANTS
 
 # pretrain phase?, then the pretraining weights (critic TD, L2, actor's -Q, actor's BC), then MARLwD's online BC.
 PROMISED = {
@@ -14,11 +15,18 @@ PROMISED = {
     "svl": (1, 0, 0, 0, 1, 0),  # the actor alone, supervised
     "maddpg": (0, None, None, None, None, 0),  # no pretraining (its weights there are never used)
     "marlwd": (0, None, None, None, None, 1),  # no pretraining; Q-filtered BC on demonstrations online
+    "pwd_online_bc": (1, 1, 1, 1, 1, 1),  # not the paper's: PwD's pretraining, then MARLwD's online term
 }
 
 
 def test_the_variants_are_the_promised_ones():
     assert set(VARIANTS) == set(PROMISED)
+
+
+def test_the_paper_set_leaves_the_extensions_out():
+    """``training.compare``'s default and the study train the paper's seven; an extension only when named."""
+    assert set(PAPER) == set(PROMISED) - {"pwd_online_bc"} and set(VARIANTS) - set(PAPER) == set(pwd.EXTENSIONS)
+    assert set(pwd.FAMILY) == {"pwd", "pwd_no_bc", "pwd_no_rl", "pwd_no_overfitting", "pwd_online_bc"}
 
 
 @pytest.mark.parametrize("name", sorted(PROMISED))
