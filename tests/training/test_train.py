@@ -116,8 +116,7 @@ def test_stop_after_episodes_ends_after_the_evaluations_it_crossed_and_resumes_t
 
 def _checkpointed(program, run_dir):
     """The state in ``run_dir``'s checkpoint, read as --resume reads it, its host record and a fresh state."""
-    keys = jax.vmap(jax.random.PRNGKey)(jnp.array([s for _, s in program.runs]))
-    fresh = program.programs.init(keys, program.switches)
+    fresh = program.initial_state()
     saved, host = checkpoint.load(run_dir / "checkpoints" / "state.npz", fresh)
     return saved, host, fresh
 
@@ -277,8 +276,7 @@ def test_load_part_reads_one_subtree_also_from_formats_whose_actors_are_ours(tmp
 
 def test_truncated_episodes_bootstrap_from_their_last_observation(program):
     # Start every env at step 99 so that the first online iteration truncates all that do not terminate.
-    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(len(program.runs)))
-    ts = program.programs.init(keys, program.switches)
+    ts = program.initial_state()
     ts = ts.replace(env_state=ts.env_state.replace(t=jnp.full_like(ts.env_state.t, 99)))
     ts, _ = program.programs.online(ts, program._demos(), program.cfg.protocol.chunk_online, program.cfg.protocol.episodes)
     data = jax.device_get(ts.buffer.data)

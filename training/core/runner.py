@@ -309,6 +309,12 @@ class Program:
         self.sharding = self._run_sharding() if config.shard else None
         self.programs = chunk_programs(self.learner, config.gpu_scheduling, self.sharding, config.gpu_dot_merger)
 
+    def initial_state(self):
+        """Every run's state before training: its networks and first episodes from its seed's key, its variant's
+        switches. What a new run starts from, and the template ``--resume`` reads a checkpoint into."""
+        keys = jax.vmap(jax.random.PRNGKey)(jnp.array([s for _, s in self.runs]))
+        return self.programs.init(keys, self.switches)
+
     def _stopped(self, signum: int | None, episodes: bool = False) -> dict:
         """What a run stopped early returns, after saying how to continue it.
 
@@ -426,8 +432,7 @@ class Program:
         if not cfg.resume:
             self._make_folder(self.run_dir)
         ckpt_path = self.run_dir / "checkpoints" / "state.npz"
-        keys = jax.vmap(jax.random.PRNGKey)(jnp.array([s for _, s in self.runs]))
-        ts = self.programs.init(keys, self.switches)
+        ts = self.initial_state()
         host = {"phase": "pretrain", "done_points": [], "metrics_lines": 0, "evals": []}
         if cfg.resume and not ckpt_path.exists():
             # Stopped before its first checkpoint: nothing to continue from, and nothing lost by starting over
