@@ -6,8 +6,11 @@ Without --variants it trains the paper's seven (``training.variants.PAPER``); th
 paper (``pwd_online_bc``) train only when named.
 """
 
+from training.variants import PAPER
+
+DEFAULT_VARIANTS = tuple(PAPER)
+
 if __name__ == "__main__":
     from training.core.cli import main
-    from training.variants import PAPER
 
-    main(tuple(PAPER), __doc__)
+    main(DEFAULT_VARIANTS, __doc__)

@@ -1,6 +1,7 @@
 """Every method's switches by name: the variants that ``--variants`` accepts.
 
-``PAPER``: the paper's methods and ablations (``training.compare``'s default set and ``results/study.py``'s);
+``PAPER``: the paper's methods and ablations (``training.compare``'s default set; ``results/study.py`` trains
+only these);
 ``VARIANTS``: those and the extensions (``training.pwd.EXTENSIONS``), trained only when named.
 """
 

@@ -2,7 +2,7 @@
 
 import pytest
 
-from training import pwd
+from training import compare, pwd
 from training.core.learner import Learner
 from training.variants import PAPER, VARIANTS
 
@@ -26,6 +26,7 @@ def test_the_variants_are_the_promised_ones():
 def test_the_paper_set_leaves_the_extensions_out():
     """``training.compare``'s default and the study train the paper's seven; an extension only when named."""
     assert set(PAPER) == set(PROMISED) - {"pwd_online_bc"} and set(VARIANTS) - set(PAPER) == set(pwd.EXTENSIONS)
+    assert set(compare.DEFAULT_VARIANTS) == set(PAPER)
     assert set(pwd.FAMILY) == {"pwd", "pwd_no_bc", "pwd_no_rl", "pwd_no_overfitting", "pwd_online_bc"}
 
 
