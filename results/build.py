@@ -43,7 +43,7 @@ SPAN_EDGES = (0.0, 0.005, 0.0125, 0.025, 0.05, 0.1, 0.25, 0.5, 0.75, 1.0)
 METRICS = ("success_rate", "return", "flock_distance", "length", "force")
 
 # The paper's success rates (Tables II and III; midterm = 100,000 episodes, final = 200,000).
-PAPER = {
+PAPER_SUCCESS = {
     "pwd": (0.890, 0.912), "maddpg": (0.858, 0.876), "svl": (0.830, 0.872), "marlwd": (0.855, 0.903),
     "pwd_no_bc": (0.882, 0.901), "pwd_no_rl": (0.841, 0.874), "pwd_no_overfitting": (0.867, 0.872),
 }
@@ -130,7 +130,9 @@ def table(rows: list[dict], points: list[str], paper: bool) -> list[str]:
             if not rs:
                 continue
             cells = [summary_cell(summary_stats([r[f"eval/{m}"] for r in rs])) for m in METRICS]
-            extra = f" {PAPER[algo][0]:.3f} / {PAPER[algo][1]:.3f} |" if paper and algo in PAPER else (" |" if paper else "")
+            extra = ""
+            if paper:
+                extra = f" {PAPER_SUCCESS[algo][0]:.3f} / {PAPER_SUCCESS[algo][1]:.3f} |" if algo in PAPER_SUCCESS else " |"
             lines.append(f"| {NAMES[algo]} | {point} | {len(rs)} | " + " | ".join(cells) + " |" + extra)
     return lines
 

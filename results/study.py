@@ -90,8 +90,9 @@ def main(argv: list[str] | None = None) -> int:
                          "(seconds, for trying the script)")
     ap.add_argument("--seeds", type=int, default=10, help="seeds per variant (the paper: 3)")
     ap.add_argument("--budget-seconds", type=float, default=540.0,
-                    help="wall time of training this command may use: each program checks it at its chunk boundaries, "
-                         "after its demonstrations and compiles, so a command can run a minute or two past it")
+                    help="wall time this command may use: each program stops with a checkpoint before a chunk that "
+                         "would end past it (judged by its last chunk); a compile at the start of a phase and the "
+                         "evaluations it crosses are not foreseen, so leave a minute or two below a hard limit")
     ap.add_argument("--runs-dir", type=Path, default=HERE / "runs", help="run folders (checkpoints)")
     ap.add_argument("--raw-dir", type=Path, default=HERE / "raw", help="where the raw numbers are copied")
     ap.add_argument("--list", action="store_true", help="print each program's state and command, run nothing")

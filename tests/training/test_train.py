@@ -179,6 +179,29 @@ def test_a_signal_stops_the_run_at_the_chunk_boundary_with_a_checkpoint(program,
     assert _rows_without_times(run_dir) == _rows_without_times(full_dir)
 
 
+def test_stop_after_seconds_stops_before_a_chunk_that_would_end_past_the_limit():
+    """The deadline judges the next chunk by the last one, and not by a phase's first (its compile)."""
+    from training.core.runner import _Deadline
+
+    now = [100.0]
+    d = _Deadline(60.0, start=100.0, clock=lambda: now[0])
+    d.phase()
+    now[0] += 30.0  # the first chunk: a compile and the chunk
+    d.lap()
+    assert not d.passed()  # 30 s in; no estimate from a compile
+    now[0] += 10.0
+    d.lap()
+    assert not d.passed()  # 40 s in, the next ends near 50
+    now[0] += 12.0
+    d.lap()
+    assert d.passed()  # 52 s in, the next would end near 64: stop now, with 8 s to spare
+    d.phase()  # a new phase compiles again: its first chunk is not judged by the last phase's
+    assert not d.passed()
+    now[0] += 9.0
+    assert d.passed()  # past the limit itself
+    assert not _Deadline(None, start=0.0, clock=lambda: 1e9).passed()
+
+
 def test_resume_before_the_first_checkpoint_starts_the_run_over(program, uninterrupted, tmp_path, capsys):
     """A command killed before its first checkpoint leaves config.json and some rows; --resume starts it over."""
     full, full_dir = uninterrupted

@@ -111,7 +111,9 @@ class RunConfig:
     resume: bool = False
     """Continue the run folder from its last checkpoint (its config.json wins over other flags)."""
     stop_after_seconds: float | None = None
-    """Checkpoint and exit once this much wall time has passed (for GPU commands with a time limit)."""
+    """Checkpoint and exit before the next chunk would end past this much wall time of the command, judged by
+    the last chunk's time (for GPU commands with a time limit; a compile, at the start of each phase, is not
+    foreseen)."""
     stop_after_episodes: int | None = None
     """Checkpoint and exit once every run has trained this many online episodes (and been evaluated at the
     points it crossed): the start of a long schedule, under that schedule's own exploration noise, which
@@ -254,6 +256,38 @@ def episode_charts(met: dict) -> dict:
     return {"charts/success_rate": np.asarray(met["success"]) / done,
             "charts/episode_return": np.asarray(met["return"]) / done,
             "charts/episode_length": np.asarray(met["length"]) / done}
+
+
+class _Deadline:
+    """``--stop-after-seconds``: whether the loop should stop before its next chunk, with a checkpoint.
+
+    It stops once the next chunk would end past the limit, judged by how long the last one took (with the
+    evaluations and checkpoint that followed it), rather than once the limit has passed: a command under a
+    hard wall-time cap (a GPU call) then ends within it even when each chunk takes seconds. The first chunk
+    of a phase (``phase()``) gives no estimate: it holds its program's compile, which the next does not.
+    What it cannot foresee is that compile. ``clock`` is ``time.time`` but for tests.
+    """
+
+    def __init__(self, seconds: float | None, start: float, clock: Callable[[], float] = time.time):
+        self.seconds, self.start, self.clock = seconds, start, clock
+        self.phase()
+
+    def phase(self) -> None:
+        """A phase's loop begins: its first chunk compiles, so the estimate starts from its second."""
+        self.lap_start: float | None = None
+        self.last_lap = 0.0
+
+    def lap(self) -> None:
+        """A chunk (and what followed it) has ended: its time is the estimate of the next one's."""
+        now = self.clock()
+        if self.lap_start is not None:
+            self.last_lap = now - self.lap_start
+        self.lap_start = now
+
+    def passed(self) -> bool:
+        if self.seconds is None:
+            return False
+        return self.clock() - self.start + self.last_lap > self.seconds
 
 
 class _Signals:
@@ -463,10 +497,11 @@ class Program:
             now = time.time() - t_start
             return {"wall_s": round(now, 2), "run_s": round(run_s_before + now, 2)}
 
-        def stop_now():  # a signal came, or --stop-after-seconds has passed
-            if signals.received is not None:
-                return True
-            return cfg.stop_after_seconds is not None and time.time() - t_start > cfg.stop_after_seconds
+        deadline = _Deadline(cfg.stop_after_seconds, t_start)
+
+        def stop_now():  # a signal came, or the next chunk would end past --stop-after-seconds
+            deadline.lap()
+            return signals.received is not None or deadline.passed()
 
         # Every evaluation of every run plays the same episodes (common layouts: what differs between two
         # numbers is the policy). fold_in 0: the key the first evaluation always had, so a run's numbers
@@ -487,6 +522,7 @@ class Program:
                     done = int(jax.device_get(ts.pretrain_steps).max())
                     # ``initial``: a resumed run's bar starts where it stopped, and its rate counts this command only.
                     bar = tqdm.tqdm(total=p.pretrain_steps, initial=done, desc="pretrain", unit="upd", file=sys.stderr)
+                    deadline.phase()
                     while done < p.pretrain_steps:
                         n = min(p.chunk_pretrain, p.pretrain_steps - done)
                         ts, met = self.programs.pretrain(ts, demos, n)
@@ -510,6 +546,7 @@ class Program:
                 episodes = np.asarray(jax.device_get(ts.episodes))
                 bar = tqdm.tqdm(total=p.episodes * len(self.runs), initial=int(np.minimum(episodes, p.episodes).sum()),
                                 desc="online", unit="ep", file=sys.stderr)
+                deadline.phase()
                 while episodes.min() < p.episodes:
                     ts, met = self.programs.online(ts, online_demos, p.chunk_online, p.episodes)
                     new = np.asarray(jax.device_get(ts.episodes))
