@@ -1,0 +1,164 @@
+"""Copy a finished run folder's raw numbers into ``results/raw/<name>/``, beside the seeds already there.
+
+    python results/collect.py runs/paper-cpu-svl-s0 paper_svl            # a new raw folder, or one more seed
+    python results/collect.py runs/paper-cpu-svl-s1 paper_svl            # its rows after seed 0's, config_s1.json, ...
+    python results/collect.py runs/paper-cpu-svl-s0 paper_svl --replace  # the same runs again (after a resume)
+    python results/collect.py runs/diag-x paper_x --part-way             # a run that has not finished yet
+
+``results/build.py`` pools the runs of one raw folder by their rows' (method, seed), so a folder
+holds every seed of one protocol: the first run's ``config.json``, ``eval.json`` and ``results.md``
+as they are, each later run's as ``config_<suffix>.json``, ... (suffix ``s<seed>``, with the methods
+first where they are not the folder's), and every run's rows in one ``metrics.jsonl``. This refuses,
+with one sentence and nothing written: a run whose protocol, learner or arena differs from the
+folder's (their numbers do not pool); runs already in the folder, unless ``--replace`` (which swaps
+their rows and files for the run folder's); a run without ``results.md`` (not finished), unless
+``--part-way``. Then run ``python results/build.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+sys.path.insert(0, str(ROOT))
+
+from training.core.runfolder import RunFolderError, read_config  # noqa: E402
+
+FILES = ("config.json", "eval.json", "results.md")
+"""Each run's files beside its rows (``metrics.jsonl``, which the folder's runs share)."""
+
+UNPOOLED = {"checkpoint_seconds", "record_episodes"}
+"""Protocol settings that do not change a run's numbers: runs that differ only in them pool."""
+
+
+class CollectError(ValueError):
+    """A run that cannot go into the raw folder, with one sentence saying why and what to do."""
+
+
+def _settings(config: dict, where: Path) -> dict:
+    """What must match for two runs to pool: the resolved protocol and learner, and the arena's hash."""
+    from training.core.runner import config_from_json
+
+    try:
+        cfg = config_from_json(config, str(where))
+    except ValueError as e:
+        raise CollectError(str(e)) from None
+    protocol = {k: v for k, v in dataclasses.asdict(cfg.protocol).items() if k not in UNPOOLED}
+    learner = dataclasses.asdict(cfg.learner)
+    return {**{f"protocol.{k}": v for k, v in protocol.items()}, **{f"learner.{k}": v for k, v in learner.items()},
+            "arena_sha256": config.get("arena_sha256")}
+
+
+def _runs(config: dict) -> list[tuple[str, int]]:
+    """The (method, seed) pairs a run folder trained."""
+    seed, n = int(config.get("seed", 0)), int(config.get("num_seeds", 1))
+    return [(v, seed + s) for v in config.get("variants", []) for s in range(n)]
+
+
+def _rows(path: Path) -> list[dict]:
+    rows = []
+    for i, line in enumerate(path.read_text().splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            raise CollectError(f"{path} line {i} is not JSON: restore the file (the run folder's metrics.jsonl, "
+                               "or version control, has it).") from None
+    return rows
+
+
+def _write(path: Path, text: str) -> None:
+    """Write through a temporary file and a rename, so a cut-off command leaves the old file whole."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _suffix(run: dict, base: dict) -> str:
+    """The file suffix of a run's config, eval and results in a folder whose first run's config is ``base``."""
+    variants, seed = list(run.get("variants", [])), int(run.get("seed", 0))
+    if variants == list(base.get("variants", [])) and seed == int(base.get("seed", 0)) \
+            and run.get("num_seeds", 1) == base.get("num_seeds", 1):
+        return ""
+    same = variants == list(base.get("variants", []))
+    return f"_s{seed}" if same else f"_{'_'.join(variants)}_s{seed}"
+
+
+def collect(run_dir: Path, dest: Path, replace: bool = False, part_way: bool = False) -> str:
+    """Copy ``run_dir``'s raw numbers into ``dest``; what was done, in one line. :class:`CollectError` if refused."""
+    try:
+        run = read_config(run_dir)
+    except RunFolderError as e:
+        raise CollectError(str(e)) from None
+    if not (run_dir / "metrics.jsonl").is_file():
+        raise CollectError(f"{run_dir} has no metrics.jsonl: it has not trained yet; collect it once it has.")
+    if not (run_dir / "results.md").is_file() and not part_way:
+        raise CollectError(f"{run_dir} has not finished (no results.md): resume it to the end "
+                           f"(python -m training.compare --resume --run-dir {run_dir}), or pass --part-way to "
+                           "copy what it has so far.")
+    new_rows = _rows(run_dir / "metrics.jsonl")
+    pairs = _runs(run)
+    if not dest.joinpath("config.json").is_file():
+        if dest.joinpath("metrics.jsonl").is_file():
+            raise CollectError(f"{dest} holds a metrics.jsonl but no config.json: restore its config.json (version "
+                               "control has it), or collect into a new raw folder.")
+        dest.mkdir(parents=True, exist_ok=True)
+        suffix, kept = "", []
+    else:
+        try:
+            base = read_config(dest)
+        except RunFolderError as e:
+            raise CollectError(str(e)) from None
+        mine, theirs = _settings(run, run_dir / "config.json"), _settings(base, dest / "config.json")
+        differ = sorted(k for k in mine.keys() | theirs.keys() if mine.get(k) != theirs.get(k))
+        if differ:
+            raise CollectError(f"{run_dir} ran another protocol than {dest}'s runs ({', '.join(differ)} differ): "
+                               "their numbers do not pool; collect it into a raw folder of its own.")
+        kept = _rows(dest / "metrics.jsonl") if (dest / "metrics.jsonl").is_file() else []
+        there = sorted({(r.get("algo"), r.get("seed")) for r in kept} & set(pairs))
+        if there and not replace:
+            named = ", ".join(f"{a} seed {s}" for a, s in there)
+            raise CollectError(f"{dest} already holds {named}: pass --replace to swap those rows and files for "
+                               f"{run_dir}'s (after a resume, say), or collect another seed.")
+        kept = [r for r in kept if (r.get("algo"), r.get("seed")) not in set(pairs)]
+        suffix = _suffix(run, base)
+    lines = "".join(json.dumps(r) + "\n" for r in kept + new_rows)
+    for name in FILES:
+        if (run_dir / name).is_file():
+            stem, ext = name.rsplit(".", 1)
+            _write(dest / f"{stem}{suffix}.{ext}", (run_dir / name).read_text())
+    _write(dest / "metrics.jsonl", lines)
+    done = max((r.get("episodes", 0) for r in new_rows if r.get("kind") == "train"), default=0)
+    state = "finished" if (run_dir / "results.md").is_file() else f"part-way, {done:,} episodes"
+    return (f"{run_dir} ({', '.join(f'{a} seed {s}' for a, s in pairs)}; {state}) -> {dest}"
+            f"{f' as *{suffix}.*' if suffix else ''}; {len(new_rows)} rows beside {len(kept)}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("run_dir", type=Path, help="a run folder training wrote (runs/...)")
+    ap.add_argument("name", help="the raw folder's name: results/raw/<name>/")
+    ap.add_argument("--replace", action="store_true", help="swap the rows and files of runs the folder already holds")
+    ap.add_argument("--part-way", action="store_true", help="copy a run that has not finished (no results.md) yet")
+    ap.add_argument("--raw-dir", type=Path, default=HERE / "raw", help="where the raw folders are (results/raw)")
+    args = ap.parse_args(argv)
+    if not args.name or "/" in args.name or args.name.startswith("."):
+        ap.error(f"name {args.name!r} must be one folder name, e.g. paper_svl.")
+    try:
+        print(collect(args.run_dir, args.raw_dir / args.name, args.replace, args.part_way))
+    except CollectError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    print("now rebuild the tables and figures: python results/build.py")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
