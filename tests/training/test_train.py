@@ -76,7 +76,9 @@ def test_resume_at_every_chunk_equals_uninterrupted_run(program, uninterrupted, 
     full, _ = uninterrupted
     run_dir = tmp_path / "resumed"
     out = program.with_changes(run_dir=str(run_dir), stop_after_seconds=1e-9).run()
-    assert f"continue with: python -m training.compare --run-dir {run_dir} --resume" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert f"stopped at --stop-after-seconds 1e-09 (the next chunk would have ended past it), checkpoint saved; " \
+           f"continue with: python -m training.compare --run-dir {run_dir} --resume" in err
     calls = 1
     while out.get("stopped"):
         out = program.with_changes(run_dir=str(run_dir), resume=True, stop_after_seconds=1e-9).run()

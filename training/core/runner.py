@@ -362,7 +362,8 @@ class Program:
         elif episodes:
             why = f"stopped after --stop-after-episodes {self.cfg.stop_after_episodes} (every run has trained as many)"
         else:
-            why = f"stopped after --stop-after-seconds {self.cfg.stop_after_seconds:g}"
+            limit = self.cfg.stop_after_seconds
+            why = f"stopped at --stop-after-seconds {limit:g} (the next chunk would have ended past it)"
         print(f"{why}, checkpoint saved; continue with: python -m {module} --run-dir {self.run_dir} --resume",
               file=sys.stderr, flush=True)
         return {"stopped": True, "run_dir": str(self.run_dir), "signal": signum}
