@@ -26,11 +26,14 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-sys.path.insert(0, str(ROOT))
+sys.path[:0] = [str(ROOT), str(HERE)]
+
+from study import RAW_FILES  # noqa: E402
 
 from training.core.runfolder import RunFolderError, read_config  # noqa: E402
+from training.export import ExportError, read_metrics  # noqa: E402
 
-FILES = ("config.json", "eval.json", "results.md")
+FILES = tuple(f for f in RAW_FILES if f != "metrics.jsonl")
 """Each run's files beside its rows (``metrics.jsonl``, which the folder's runs share)."""
 
 UNPOOLED = {"checkpoint_seconds", "record_episodes"}
@@ -61,17 +64,12 @@ def _runs(config: dict) -> list[tuple[str, int]]:
     return [(v, seed + s) for v in config.get("variants", []) for s in range(n)]
 
 
-def _rows(path: Path) -> list[dict]:
-    rows = []
-    for i, line in enumerate(path.read_text().splitlines(), 1):
-        if not line.strip():
-            continue
-        try:
-            rows.append(json.loads(line))
-        except json.JSONDecodeError:
-            raise CollectError(f"{path} line {i} is not JSON: restore the file (the run folder's metrics.jsonl, "
-                               "or version control, has it).") from None
-    return rows
+def _rows(folder: Path) -> list[dict]:
+    """Every row of ``folder/metrics.jsonl`` (``training.export.read_metrics``: each a JSON object with a seed)."""
+    try:
+        return [row for _, row in read_metrics(folder)]
+    except ExportError as e:
+        raise CollectError(str(e)) from None
 
 
 def _write(path: Path, text: str) -> None:
@@ -84,11 +82,10 @@ def _write(path: Path, text: str) -> None:
 def _suffix(run: dict, base: dict) -> str:
     """The file suffix of a run's config, eval and results in a folder whose first run's config is ``base``."""
     variants, seed = list(run.get("variants", [])), int(run.get("seed", 0))
-    if variants == list(base.get("variants", [])) and seed == int(base.get("seed", 0)) \
-            and run.get("num_seeds", 1) == base.get("num_seeds", 1):
-        return ""
-    same = variants == list(base.get("variants", []))
-    return f"_s{seed}" if same else f"_{'_'.join(variants)}_s{seed}"
+    if variants != list(base.get("variants", [])):
+        return f"_{'_'.join(variants)}_s{seed}"
+    first = seed == int(base.get("seed", 0)) and run.get("num_seeds", 1) == base.get("num_seeds", 1)
+    return "" if first else f"_s{seed}"
 
 
 def collect(run_dir: Path, dest: Path, replace: bool = False, part_way: bool = False) -> str:
@@ -103,8 +100,8 @@ def collect(run_dir: Path, dest: Path, replace: bool = False, part_way: bool = F
         raise CollectError(f"{run_dir} has not finished (no results.md): resume it to the end "
                            f"(python -m training.compare --resume --run-dir {run_dir}), or pass --part-way to "
                            "copy what it has so far.")
-    new_rows = _rows(run_dir / "metrics.jsonl")
-    pairs = _runs(run)
+    new_rows = _rows(run_dir)
+    pairs = set(_runs(run))
     if not dest.joinpath("config.json").is_file():
         if dest.joinpath("metrics.jsonl").is_file():
             raise CollectError(f"{dest} holds a metrics.jsonl but no config.json: restore its config.json (version "
@@ -121,13 +118,13 @@ def collect(run_dir: Path, dest: Path, replace: bool = False, part_way: bool = F
         if differ:
             raise CollectError(f"{run_dir} ran another protocol than {dest}'s runs ({', '.join(differ)} differ): "
                                "their numbers do not pool; collect it into a raw folder of its own.")
-        kept = _rows(dest / "metrics.jsonl") if (dest / "metrics.jsonl").is_file() else []
-        there = sorted({(r.get("algo"), r.get("seed")) for r in kept} & set(pairs))
+        kept = _rows(dest) if (dest / "metrics.jsonl").is_file() else []
+        there = sorted({(r.get("algo"), r.get("seed")) for r in kept} & pairs)
         if there and not replace:
             named = ", ".join(f"{a} seed {s}" for a, s in there)
             raise CollectError(f"{dest} already holds {named}: pass --replace to swap those rows and files for "
                                f"{run_dir}'s (after a resume, say), or collect another seed.")
-        kept = [r for r in kept if (r.get("algo"), r.get("seed")) not in set(pairs)]
+        kept = [r for r in kept if (r.get("algo"), r.get("seed")) not in pairs]
         suffix = _suffix(run, base)
     lines = "".join(json.dumps(r) + "\n" for r in kept + new_rows)
     for name in FILES:
@@ -137,7 +134,7 @@ def collect(run_dir: Path, dest: Path, replace: bool = False, part_way: bool = F
     _write(dest / "metrics.jsonl", lines)
     done = max((r.get("episodes", 0) for r in new_rows if r.get("kind") == "train"), default=0)
     state = "finished" if (run_dir / "results.md").is_file() else f"part-way, {done:,} episodes"
-    return (f"{run_dir} ({', '.join(f'{a} seed {s}' for a, s in pairs)}; {state}) -> {dest}"
+    return (f"{run_dir} ({', '.join(f'{a} seed {s}' for a, s in sorted(pairs))}; {state}) -> {dest}"
             f"{f' as *{suffix}.*' if suffix else ''}; {len(new_rows)} rows beside {len(kept)}")
 
 
