@@ -11,8 +11,9 @@ as they are, each later run's as ``config_<suffix>.json``, ... (suffix ``s<seed>
 first where they are not the folder's), and every run's rows in one ``metrics.jsonl``. This refuses,
 with one sentence and nothing written: a run whose protocol, learner or arena differs from the
 folder's (their numbers do not pool); runs already in the folder, unless ``--replace`` (which swaps
-their rows and files for the run folder's); a run without ``results.md`` (not finished), unless
-``--part-way``. Then run ``python results/build.py``.
+their rows and files for the run folder's, and removes those of their files the run folder no longer
+has, such as a finished run's ``eval.json`` when a part-way run replaces it); a run without
+``results.md`` (not finished), unless ``--part-way``. Then run ``python results/build.py``.
 """
 
 from __future__ import annotations
@@ -127,15 +128,21 @@ def collect(run_dir: Path, dest: Path, replace: bool = False, part_way: bool = F
         kept = [r for r in kept if (r.get("algo"), r.get("seed")) not in pairs]
         suffix = _suffix(run, base)
     lines = "".join(json.dumps(r) + "\n" for r in kept + new_rows)
+    dropped = []
     for name in FILES:
+        stem, ext = name.rsplit(".", 1)
+        target = dest / f"{stem}{suffix}.{ext}"
         if (run_dir / name).is_file():
-            stem, ext = name.rsplit(".", 1)
-            _write(dest / f"{stem}{suffix}.{ext}", (run_dir / name).read_text())
+            _write(target, (run_dir / name).read_text())
+        elif replace and target.is_file():  # with --replace: the run's older file (a later state of it) would mislead
+            target.unlink()
+            dropped.append(target.name)
     _write(dest / "metrics.jsonl", lines)
     done = max((r.get("episodes", 0) for r in new_rows if r.get("kind") == "train"), default=0)
     state = "finished" if (run_dir / "results.md").is_file() else f"part-way, {done:,} episodes"
     return (f"{run_dir} ({', '.join(f'{a} seed {s}' for a, s in sorted(pairs))}; {state}) -> {dest}"
-            f"{f' as *{suffix}.*' if suffix else ''}; {len(new_rows)} rows beside {len(kept)}")
+            f"{f' as *{suffix}.*' if suffix else ''}; {len(new_rows)} rows beside {len(kept)}"
+            f"{'; removed its older ' + ', '.join(dropped) + ' (the run folder has none now)' if dropped else ''}")
 
 
 def main(argv: list[str] | None = None) -> int:

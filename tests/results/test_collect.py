@@ -96,3 +96,18 @@ def test_the_command_line_says_what_it_did_or_refuses_in_one_sentence(tmp_path):
     assert again.returncode == 1 and again.stderr.count("\n") == 1 and "--replace" in again.stderr
     bad = subprocess.run(script + [str(run), "../x"], capture_output=True, text=True, cwd=ROOT)
     assert bad.returncode == 2 and "must be one folder name" in bad.stderr
+
+
+def test_replace_with_a_part_way_run_removes_that_runs_older_end_files_and_says_so(tmp_path):
+    dest = tmp_path / "raw" / "paper_svl"
+    collect.collect(_run(tmp_path, "s0", "svl", 0), dest)
+    s1 = _run(tmp_path, "s1", "svl", 1)
+    collect.collect(s1, dest)
+    (s1 / "eval.json").unlink()
+    (s1 / "results.md").unlink()  # as if seed 1 had been started again and is part-way now
+    with pytest.raises(collect.CollectError, match="has not finished"):
+        collect.collect(s1, dest, replace=True)
+    out = collect.collect(s1, dest, replace=True, part_way=True)
+    assert "removed its older eval_s1.json, results_s1.md" in out
+    assert sorted(p.name for p in dest.iterdir()) == ["config.json", "config_s1.json", "eval.json", "metrics.jsonl",
+                                                      "results.md"]  # seed 0's end files stay
