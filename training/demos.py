@@ -58,6 +58,7 @@ import tyro
 from tqdm import tqdm
 
 import mjflock
+from mjflock import compile_cache
 from training import apf
 
 FORMAT_VERSION = 1
@@ -341,6 +342,8 @@ def main(args: Args) -> Path:
 
 if __name__ == "__main__":
     try:
-        main(tyro.cli(Args, prog=f"python -m {__spec__.name}" if __spec__ else None))
+        args = tyro.cli(Args, prog=f"python -m {__spec__.name}" if __spec__ else None)
+        compile_cache.enable()  # mjflock/compile_cache.py: programs compiled once are loaded, not compiled again
+        main(args)
     except (FileExistsError, ValueError) as e:
         sys.exit(f"error: {e}")

@@ -29,6 +29,7 @@ import numpy as np
 import tyro
 
 import mjflock
+from mjflock import compile_cache
 from training.core.outputs import output_path
 from viz import record
 
@@ -175,6 +176,8 @@ def main(args: Args) -> Path:
 
 if __name__ == "__main__":
     try:
-        main(tyro.cli(Args, prog=f"python -m {__spec__.name}" if __spec__ else None))
+        args = tyro.cli(Args, prog=f"python -m {__spec__.name}" if __spec__ else None)
+        compile_cache.enable()  # mjflock/compile_cache.py: programs compiled once are loaded, not compiled again
+        main(args)
     except (ReplayError, ValueError, FileNotFoundError, mjflock.ArenaError) as e:
         raise SystemExit(f"error: {e}") from None

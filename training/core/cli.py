@@ -8,6 +8,7 @@ from pathlib import Path
 
 import tyro
 
+from mjflock import compile_cache
 from training.core.runfolder import read_config
 from training.core.runner import PRESETS, Program, RunConfig, config_from_json, main_module, run_arena
 
@@ -78,6 +79,7 @@ def parse(variants: tuple[str, ...], argv: list[str] | None = None, description:
 
 def main(variants: tuple[str, ...], description: str, family: tuple[str, ...] | None = None) -> dict:
     cfg = parse(variants, description=description, family=family)
+    compile_cache.enable()  # a command run again, or resumed, loads its programs instead of compiling them
     try:
         out = Program(cfg).run()
     except (FileExistsError, FileNotFoundError, ValueError) as e:
