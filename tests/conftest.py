@@ -19,6 +19,9 @@ import pytest
 import mjflock
 from mjflock import compile_cache
 
+PREFIX = "mjflock-test-jax-cache-"
+"""The name of the test run's folder (made by its first process) holding the cache and each process's SAVED."""
+
 SAVED = {"programs": 0, "seconds": 0.0}
 """This process's cache hits: how many programs it loaded instead of compiling, and the compile time JAX
 recorded for them (less the load)."""
@@ -33,7 +36,7 @@ def _count(event: str, seconds: float, **_) -> None:
 def pytest_configure(config):
     if not os.environ.get("JAX_COMPILATION_CACHE_DIR") and compile_cache.ENV not in os.environ:
         # The first process (xdist's controller, or the only one): its workers and subprocesses inherit this.
-        root = Path(tempfile.mkdtemp(prefix="mjflock-test-jax-cache-"))
+        root = Path(tempfile.mkdtemp(prefix=PREFIX))
         os.environ[compile_cache.ENV] = str(root / "jax")
         config._mjflock_compile_cache = root
     compile_cache.enable()
@@ -43,7 +46,7 @@ def pytest_configure(config):
 def _stats_dir() -> Path | None:
     """The test run's folder beside the cache, where each process leaves its SAVED (none: the user's cache)."""
     root = Path(os.environ.get(compile_cache.ENV, "")).parent
-    return root if root.name.startswith("mjflock-test-jax-cache-") else None
+    return root if root.name.startswith(PREFIX) else None
 
 
 def pytest_sessionfinish(session):
