@@ -30,7 +30,6 @@ import argparse
 import dataclasses
 import json
 import os
-import subprocess
 import sys
 import tempfile
 import time
@@ -39,6 +38,8 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 TARGET = HERE / "h100_target_config.txtpb"
+sys.path.insert(0, str(HERE))  # run as a script or with -m
+import trees  # noqa: E402
 
 
 class NoPlugin(RuntimeError):
@@ -101,15 +102,11 @@ def count(hlo: str, capacity: int) -> dict:
 
 def _compiled(tree: Path, args, out: str) -> None:
     """Compile in a subprocess whose imports come from ``tree`` (this file's ``--compile-only``)."""
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--compile-only", out, "--runs", str(args.runs),
+    cmd = [str(Path(__file__).resolve()), "--compile-only", out, "--runs", str(args.runs),
            "--iterations", str(args.iterations)] + (["--sample-first"] if args.sample_first else []) + \
           (["--scheduling", args.scheduling] if args.scheduling else []) + \
           (["--no-dot-merger"] if args.no_dot_merger else [])
-    env = dict(os.environ, PYTHONPATH=f"{tree}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
-    p = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True)
-    if p.returncode != 0:
-        lines = [line for line in p.stderr.splitlines() if line.strip()]
-        raise SystemExit(f"error: compiling {tree} failed: {lines[-1] if lines else p.returncode}")
+    trees.run(tree, cmd, f"compiling {tree}")
 
 
 def main(argv=None) -> list[dict]:
@@ -137,13 +134,10 @@ def main(argv=None) -> list[dict]:
     from training.core.runner import PRESETS
 
     capacity = PRESETS["paper"][1].buffer_size
-    trees = [("this tree", ROOT)] + [(b, Path(b).resolve()) for b in args.baseline]
-    for name, tree in trees[1:]:
-        if not (tree / "training").is_dir():
-            raise SystemExit(f"error: --baseline {name} is not a checkout (no training/ in it).")
+    checkouts = [("this tree", ROOT)] + [(b, trees.checkout(b)) for b in args.baseline]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for name, tree in trees:
+        for name, tree in checkouts:
             out = args.hlo_out if tree == ROOT and args.hlo_out else str(Path(tmp) / "chunk.txt")
             t = time.perf_counter()
             _compiled(tree, args, out)

@@ -58,6 +58,7 @@ from training.variants import VARIANTS, stacked
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # run as a script or with -m
 import report  # noqa: E402
+import trees  # noqa: E402
 
 
 def _ready(fn, divisor: int, snapshot=None):
@@ -180,11 +181,9 @@ def baseline_us(directory: str, iterations: int, reps: int) -> float:
     """The iteration latency of an older checkout, from its own train_throughput.py (one run)."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "base.json"
-        path = os.pathsep.join([str(Path(directory).resolve()), os.environ.get("PYTHONPATH", "")])
-        env = dict(os.environ, PYTHONPATH=path)
-        subprocess.run([sys.executable, "benchmarks/train_throughput.py", "--runs", "1", "--pretrain-steps", "10",
-                        "--iterations", str(iterations), "--reps", str(reps), "--out", str(out)],
-                       cwd=directory, env=env, check=True, stdout=subprocess.DEVNULL)
+        trees.run(trees.checkout(directory), ["benchmarks/train_throughput.py", "--runs", "1", "--pretrain-steps", "10",
+                  "--iterations", str(iterations), "--reps", str(reps), "--out", str(out)],
+                  f"timing the baseline checkout {directory}")
         return json.loads(out.read_text())["rows"][0]["iteration_us"]
 
 
@@ -223,6 +222,8 @@ def main():
                          "body's instructions by kind and longest dependency chain beside each")
     ap.add_argument("--out", type=str, default=None)
     args = ap.parse_args()
+    for base in args.baseline:  # refused before anything is timed, not minutes in
+        trees.checkout(base)
     env = mjflock.make("flocking")
     paper = LearnerConfig(learning_starts=32)  # the paper preset's sizes: 1 env, 1 update per transition
     if args.only_iteration:

@@ -16,10 +16,11 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
-import subprocess
 import sys
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # run as a script or with -m
+import trees  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -46,13 +47,11 @@ print("HASHES" + json.dumps({k: hashlib.sha256(v.encode()).hexdigest() for k, v 
 
 def hashes(tree: Path, iterations: int, learner: dict) -> dict[str, str]:
     """The sha256 of each chunk's StableHLO, lowered by ``tree``'s code in a fresh process."""
-    p = subprocess.run([sys.executable, "-c", CHILD, str(iterations), json.dumps(learner)], cwd=tree,
-                       env=os.environ | {"PYTHONPATH": str(tree), "JAX_PLATFORMS": "cpu"}, capture_output=True,
-                       text=True, timeout=900)
-    if p.returncode != 0 or "HASHES" not in p.stdout:
-        tail = p.stderr.strip().splitlines()[-1:] or ["(no output)"]
-        raise SystemExit(f"error: lowering {tree}'s programs failed: {tail[0]}")
-    return json.loads(p.stdout.split("HASHES", 1)[1])
+    out = trees.run(tree, ["-c", CHILD, str(iterations), json.dumps(learner)], f"lowering {tree}'s programs",
+                    env={"JAX_PLATFORMS": "cpu"}, timeout=900)
+    if "HASHES" not in out:
+        raise SystemExit(f"error: lowering {tree}'s programs printed no hashes: {out.strip()[-200:] or '(no output)'}")
+    return json.loads(out.split("HASHES", 1)[1])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -79,12 +78,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: --learner must be a JSON object of LearnerConfig fields ({unknown}); see "
               "training/core/learner.py for them.", file=sys.stderr)
         return 1
-    for tree in args.baseline:
-        if not (tree / "training").is_dir():
-            print(f"error: --baseline {tree} is not a checkout (no training/ in it).", file=sys.stderr)
-            return 1
+    try:
+        baselines = [(str(tree), trees.checkout(tree)) for tree in args.baseline]
+    except SystemExit as e:
+        print(e, file=sys.stderr)
+        return 1
     rows = [(f"this tree{' ' + json.dumps(learner) if learner else ''}", hashes(ROOT, args.iterations, learner))]
-    rows += [(str(tree), hashes(tree.resolve(), args.iterations, {})) for tree in args.baseline]
+    rows += [(name, hashes(tree, args.iterations, {})) for name, tree in baselines]
     mine = rows[0][1]
     print(f"| tree | online chunk ({args.iterations} iterations) | pretraining chunk | both as the first row's |")
     print("| --- | --- | --- | --- |")
