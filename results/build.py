@@ -5,8 +5,9 @@
 
 Reads ``results/raw/<program>/metrics.jsonl`` (the evaluation rows every run writes, so a program
 stopped part-way still shows what it reached) and ``results/raw/apf.json``; writes
-``results/tables.md`` (per program: the evaluations, and the exploring episodes' success by span of
-training episodes), ``results/per_seed.csv`` and two figures per program: ``results/curves_<program>.png``,
+``results/tables.md`` (the paper's Tables II and III from every program run on the paper's own protocol,
+pooled; then per program: the evaluations, and the exploring episodes' success by span of training
+episodes), ``results/per_seed.csv`` and two figures per program: ``results/curves_<program>.png``,
 the training curves (success and return of the exploring episodes against training episodes, each seed
 averaged over 40 equal spans of episodes, then over seeds; success on a fifth-root axis and reward on a
 symlog axis, as the paper's Fig. 3-6), and ``results/eval_<program>.png``, the noise-free evaluations at
@@ -20,16 +21,21 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import itertools
 import json
 import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent))
+sys.path[:0] = [str(HERE.parent), str(HERE)]  # the package, and collect.py beside this file
 
 import matplotlib.pyplot as plt  # noqa: E402  (viz.plots, imported below, switches it to the headless Agg backend)
+from collect import UNPOOLED  # noqa: E402
 
+from mjflock.arena import load_arena  # noqa: E402
+from training.core.learner import LearnerConfig  # noqa: E402
+from training.core.runner import Protocol, config_from_json  # noqa: E402
 from training.core.stats import summary_cell, summary_stats  # noqa: E402
 from viz.plots import NoRowsYet, RunError, load_runs, plot  # noqa: E402
 
@@ -111,6 +117,50 @@ def config(program_dir: Path) -> dict:
     """A program's config.json (its preset, its protocol's episodes), empty if it has none."""
     path = program_dir / "config.json"
     return json.loads(path.read_text()) if path.is_file() else {}
+
+
+def paper_protocol(program_dir: Path) -> bool:
+    """Whether the program's runs are the paper's own protocol: the ``paper`` preset with its protocol (but for
+    settings that change no number, ``collect.UNPOOLED``) and its learner unchanged, on the built-in arena. Such
+    programs pool into the paper-protocol table (``raw/paper_early*`` do not: other evaluation points, other
+    learner settings). ``collect.py`` keeps every run of one raw folder on its first run's settings, so the
+    folder's ``config.json`` speaks for all of them."""
+    c = config(program_dir)
+    if c.get("preset") != "paper" or c.get("arena_sha256", BUILTIN_ARENA) != BUILTIN_ARENA:
+        return False
+    try:
+        cfg = config_from_json(c, str(program_dir / "config.json"))
+    except ValueError as e:
+        raise SystemExit(str(e)) from None
+
+    def kept(protocol: Protocol) -> dict:
+        return {k: v for k, v in dataclasses.asdict(protocol).items() if k not in UNPOOLED}
+
+    return kept(cfg.protocol) == kept(Protocol()) and cfg.learner == LearnerConfig()
+
+
+BUILTIN_ARENA = load_arena("flocking").sha256
+
+PAPER_POINTS = (("pretrain", "after pretraining"), ("episodes_100000", "100,000 episodes"),
+                ("final", "200,000 episodes"))
+
+
+def paper_table(rows: list[dict]) -> list[str]:
+    """Success per method at the paper protocol's points, over every run in ``rows`` (a run: a program's seed),
+    beside the paper's Tables II and III. A cell some runs have not reached yet says how many it holds."""
+    groups = summary(rows)
+    head = ["method", "runs (seeds)", *(label for _, label in PAPER_POINTS), "paper, 100,000", "paper, 200,000"]
+    lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    for algo in [a for a in NAMES if any(r["algo"] == a for r in rows)]:
+        runs = sorted({(r["program"], r["seed"]) for r in rows if r["algo"] == algo}, key=lambda x: (x[1], x[0]))
+        cells = [f"{len(runs)} ({', '.join(str(seed) for _, seed in runs)})"]
+        for point, _ in PAPER_POINTS:
+            values = [r["eval/success_rate"] for r in groups.get((algo, point), [])]
+            cell = summary_cell(summary_stats(values)) if values else "-"
+            cells.append(cell + (f" ({len(values)} of {len(runs)} runs)" if values and len(values) < len(runs) else ""))
+        cells += [f"{v:.3f}" for v in PAPER_SUCCESS[algo]] if algo in PAPER_SUCCESS else ["", ""]
+        lines.append(f"| {NAMES[algo]} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def summary(rows: list[dict]) -> dict[tuple[str, str], list[dict]]:
@@ -215,6 +265,14 @@ def main(argv: list[str] | None = None) -> int:
         for name, res in a["settings"].items():
             lines.append(f"| APF {name} | {a['episodes']} | " + " | ".join(f"{res[m]:.3f}" for m in METRICS) + " |")
         lines.append("")
+    paper_programs = [name for name, rows in by_program.items() if rows and paper_protocol(raw / name)]
+    if paper_programs:
+        lines += ["## Tables II and III on the paper's own protocol", "",
+                  "Success on the 2,500 noise-free evaluation episodes of every run of the paper's protocol (preset "
+                  "`paper`, learner and protocol unchanged), pooled over the programs "
+                  + ", ".join(f"`{n}`" for n in paper_programs) + "; mean and 95% bootstrap interval over runs "
+                  "(one run: its number alone). The paper's columns: its Tables II and III, means of 3 seeds.", "",
+                  *paper_table([r for n in paper_programs for r in by_program[n]]), ""]
     for name, rows in by_program.items():
         if not rows:
             print(f"{raw / name}: no evaluation rows yet, left out of the tables", file=sys.stderr)

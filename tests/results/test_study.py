@@ -194,3 +194,40 @@ def test_a_program_borrows_the_maddpg_runs_that_trained_furthest():
     del trains["paper_maddpg"], presets["paper_maddpg"]
     assert build.maddpg_curves("paper_pwd", trains, presets) == rows("maddpg", 10000)  # the only one on its schedule
     assert build.maddpg_curves("paper_early", trains, presets) == []  # it has its own
+
+
+def test_the_paper_protocol_table_pools_the_programs_on_that_protocol_and_only_those(tmp_path):
+    raw = tmp_path / "raw"
+    programs = {  # name: (config.json, rows)
+        "paper_pwd": ({"preset": "paper"}, [_eval_row("pwd", s, p, e, v) for s, base in ((0, 0.9), (1, 0.92))
+                                             for p, e, v in (("pretrain", 0, 0.7), ("episodes_100000", 100021, base),
+                                                             ("final", 200000, base + 0.01))]),
+        # A third seed part-way, in its own program: no final evaluation yet; checkpointing changes no number.
+        "paper_pwd_s2": ({"preset": "paper", "protocol": {"checkpoint_seconds": 60.0}},
+                         [_eval_row("pwd", 2, "pretrain", 0, 0.7), _eval_row("pwd", 2, "episodes_100000", 100000, 0.94)]),
+        "paper_maddpg": ({"preset": "paper"}, [_eval_row("maddpg", 0, "final", 200000, 0.88)]),
+        # Not the paper's protocol: another learner setting, other evaluation points, another preset or arena.
+        "paper_early_ls20k": ({"preset": "paper", "learner": {"learning_starts": 20000}},
+                              [_eval_row("pwd", 0, "final", 200000, 0.1)]),
+        "paper_early": ({"preset": "paper", "protocol": {"eval_points": [250, 100000, 200000]}},
+                        [_eval_row("pwd", 0, "final", 200000, 0.2)]),
+        "main": ({"preset": "cpu"}, [_eval_row("pwd", 0, "final", 12000, 0.3)]),
+        "paper_mine": ({"preset": "paper", "arena_sha256": "0" * 64}, [_eval_row("pwd", 0, "final", 200000, 0.4)]),
+    }
+    for name, (cfg, rows) in programs.items():
+        (raw / name).mkdir(parents=True)
+        (raw / name / "config.json").write_text(json.dumps(cfg))
+        (raw / name / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    assert build.main(["--raw", str(raw), "--out", str(tmp_path)]) == 0
+    section = (tmp_path / "tables.md").read_text().split("## Tables II and III on the paper's own protocol")[1]
+    section = section.split("## Program ")[0]
+    assert "pooled over the programs `paper_maddpg`, `paper_pwd`, `paper_pwd_s2`;" in section
+    assert ("| PwD-MARL | 3 (0, 1, 2) | 0.700 [0.700, 0.700] | 0.920 [0.900, 0.940] | 0.920 [0.910, 0.930] (2 of 3 runs)"
+            " | 0.890 | 0.912 |") in section
+    assert "| MADDPG | 1 (0) | - | - | 0.880 | 0.858 | 0.876 |" in section
+    assert section.count("| PwD-MARL |") == 1  # the other programs' rows (0.1 to 0.4) pooled nowhere
+    # A config.json this mjflock cannot read: one sentence naming the file, not a traceback.
+    (raw / "paper_maddpg" / "config.json").write_text(json.dumps({"preset": "paper", "learner": {"nope": 1}}))
+    with pytest.raises(SystemExit, match=r"paper_maddpg/config.json holds settings this mjflock does not know: "
+                                         r"learner\.nope\."):
+        build.main(["--raw", str(raw), "--out", str(tmp_path)])
