@@ -3,18 +3,18 @@
     python results/build.py                                  # results/raw/ -> results/
     python results/build.py --raw /tmp/raw --out /tmp/tables  # another study's raw numbers, elsewhere
 
-Reads ``results/raw/<program>/metrics.jsonl`` (the evaluation rows every run writes, so a program
-stopped part-way still shows what it reached) and ``results/raw/apf.json``; writes
-``results/tables.md`` (the paper's Tables II and III from every program run on the paper's own protocol,
-pooled; then per program: the evaluations, and the exploring episodes' success by span of training
-episodes), ``results/per_seed.csv`` and two figures per program: ``results/curves_<program>.png``,
-the training curves (success and return of the exploring episodes against training episodes, each seed
-averaged over 40 equal spans of episodes, then over seeds; success on a fifth-root axis and reward on a
-symlog axis, as the paper's Fig. 3-6), and ``results/eval_<program>.png``, the noise-free evaluations at
-the protocol's points (after pretraining, midterm, final). A program that trained no MADDPG (the
-demonstration programs; ``paper_pwd``) borrows the MADDPG curves of a program on the same schedule,
-``main`` first (MADDPG uses no demonstrations, so it is not trained again).
-Means with 95% bootstrap intervals over seeds (``training.core.stats.bootstrap_ci``).
+Reads ``results/raw/<program>/metrics.jsonl`` (the evaluation rows every run writes, so a program stopped
+part-way still shows what it reached) and ``results/raw/apf.json``; writes ``results/tables.md`` (the
+paper's Tables II and III from every program run on the paper's own protocol, pooled; then per program: the
+evaluations, and the exploring episodes' success by span of training episodes), ``results/per_seed.csv``,
+``results/paper_protocol.png`` (that first table as a picture) and two figures per program:
+``results/curves_<program>.png``, the training curves (success and return of the exploring episodes against
+training episodes, each seed averaged over 40 equal spans of episodes, then over seeds; success on a
+fifth-root axis and reward on a symlog axis, as the paper's Fig. 3-6), and ``results/eval_<program>.png``, the
+noise-free evaluations at the protocol's points (after pretraining, midterm, final). A program that trained
+no MADDPG (the demonstration programs; ``paper_pwd``) borrows the MADDPG curves of a program on the same
+schedule, ``main`` first (MADDPG uses no demonstrations, so it is not trained again). Means with 95%
+bootstrap intervals over seeds (``training.core.stats.bootstrap_ci``).
 """
 
 from __future__ import annotations
@@ -163,6 +163,34 @@ def paper_table(rows: list[dict]) -> list[str]:
     return lines
 
 
+def paper_figure(rows: list[dict]):
+    """The paper-protocol table as a picture: per method, each run's success at 100,000 and 200,000 episodes
+    (dots), their mean (a bar) and the paper's number (a cross)."""
+    algos = [a for a in NAMES if any(r["algo"] == a for r in rows)]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    for ax, (point, label), column in zip(axes, PAPER_POINTS[1:], (0, 1), strict=True):
+        for i, algo in enumerate(algos):
+            values = [r["eval/success_rate"] for r in rows if r["algo"] == algo and r["point"] == point]
+            if values:
+                ax.bar(i, sum(values) / len(values), width=0.6, color="tab:blue", alpha=0.35)
+                ax.plot([i] * len(values), values, "o", color="tab:blue", ms=4)
+            if algo in PAPER_SUCCESS:
+                ax.plot(i, PAPER_SUCCESS[algo][column], "x", color="tab:red", ms=8, mew=2)
+        ax.set_xticks(range(len(algos)), [NAMES[a] for a in algos], rotation=30, ha="right")
+        ax.set_title(label)
+        ax.grid(axis="y", alpha=0.3)
+    low = min([r["eval/success_rate"] for r in rows if r["point"] != "pretrain"] + [v for a in algos
+              for v in PAPER_SUCCESS.get(a, ())], default=0.0)
+    axes[0].set_ylim(max(0.0, low - 0.05), 1.0)
+    axes[0].set_ylabel("noise-free success rate")
+    axes[1].plot([], [], "o", color="tab:blue", label="our runs (bar: their mean)")
+    axes[1].plot([], [], "x", color="tab:red", mew=2, label="the paper (mean of 3 seeds)")
+    axes[1].legend(loc="lower right")
+    fig.suptitle("The paper's protocol: success at 100,000 and 200,000 episodes")
+    fig.tight_layout()
+    return fig
+
+
 def summary(rows: list[dict]) -> dict[tuple[str, str], list[dict]]:
     out: dict[tuple[str, str], list[dict]] = {}
     for r in rows:
@@ -272,7 +300,8 @@ def main(argv: list[str] | None = None) -> int:
                   "`paper`, learner and protocol unchanged), pooled over the programs "
                   + ", ".join(f"`{n}`" for n in paper_programs) + "; mean and 95% bootstrap interval over runs "
                   "(one run: its number alone). The paper's columns: its Tables II and III, means of 3 seeds.", "",
-                  *paper_table([r for n in paper_programs for r in by_program[n]]), ""]
+                  *paper_table([r for n in paper_programs for r in by_program[n]]), "",
+                  "The same as a picture: `paper_protocol.png`.", ""]
     for name, rows in by_program.items():
         if not rows:
             print(f"{raw / name}: no evaluation rows yet, left out of the tables", file=sys.stderr)
@@ -292,6 +321,11 @@ def main(argv: list[str] | None = None) -> int:
             for r in rows:
                 w.writerow([name, r["algo"], r["seed"], r["point"], r["episodes"], *(r[f"eval/{m}"] for m in METRICS)])
     figures = 0
+    if paper_programs:
+        fig = paper_figure([r for n in paper_programs for r in by_program[n]])
+        fig.savefig(out / "paper_protocol.png", dpi=120)
+        plt.close(fig)
+        figures += 1
     for name, rows in by_program.items():
         for fig_name, fig_rows, kw in (
                 (f"curves_{name}.png", curves[name],

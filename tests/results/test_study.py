@@ -226,6 +226,7 @@ def test_the_paper_protocol_table_pools_the_programs_on_that_protocol_and_only_t
             " | 0.890 | 0.912 |") in section
     assert "| MADDPG | 1 (0) | - | - | 0.880 | 0.858 | 0.876 |" in section
     assert section.count("| PwD-MARL |") == 1  # the other programs' rows (0.1 to 0.4) pooled nowhere
+    assert "`paper_protocol.png`" in section and (tmp_path / "paper_protocol.png").stat().st_size > 1000
     # A config.json this mjflock cannot read: one sentence naming the file, not a traceback.
     (raw / "paper_maddpg" / "config.json").write_text(json.dumps({"preset": "paper", "learner": {"nope": 1}}))
     with pytest.raises(SystemExit, match=r"paper_maddpg/config.json holds settings this mjflock does not know: "
