@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import argparse
 import csv
-import dataclasses
+import functools
 import itertools
 import json
 import sys
@@ -31,11 +31,9 @@ HERE = Path(__file__).resolve().parent
 sys.path[:0] = [str(HERE.parent), str(HERE)]  # the package, and collect.py beside this file
 
 import matplotlib.pyplot as plt  # noqa: E402  (viz.plots, imported below, switches it to the headless Agg backend)
-from collect import UNPOOLED  # noqa: E402
+from collect import CollectError, settings  # noqa: E402
 
 from mjflock.arena import load_arena  # noqa: E402
-from training.core.learner import LearnerConfig  # noqa: E402
-from training.core.runner import Protocol, config_from_json  # noqa: E402
 from training.core.stats import summary_cell, summary_stats  # noqa: E402
 from viz.plots import NoRowsYet, RunError, load_runs, plot  # noqa: E402
 
@@ -119,27 +117,30 @@ def config(program_dir: Path) -> dict:
     return json.loads(path.read_text()) if path.is_file() else {}
 
 
+@functools.cache
+def builtin_arena() -> str:
+    """The built-in arena's sha256 (its MJCF compiled once, when first asked)."""
+    return load_arena("flocking").sha256
+
+
 def paper_protocol(program_dir: Path) -> bool:
-    """Whether the program's runs are the paper's own protocol: the ``paper`` preset with its protocol (but for
-    settings that change no number, ``collect.UNPOOLED``) and its learner unchanged, on the built-in arena. Such
+    """Whether the program's runs are the paper's own protocol: the ``paper`` preset with its protocol and learner
+    unchanged, on the built-in arena, as ``collect.settings`` compares runs (so settings that change no number,
+    ``collect.UNPOOLED``, may differ; a config without the arena's hash counts as the built-in arena). Such
     programs pool into the paper-protocol table (``raw/paper_early*`` do not: other evaluation points, other
     learner settings). ``collect.py`` keeps every run of one raw folder on its first run's settings, so the
     folder's ``config.json`` speaks for all of them."""
     c = config(program_dir)
-    if c.get("preset") != "paper" or c.get("arena_sha256", BUILTIN_ARENA) != BUILTIN_ARENA:
+    if c.get("preset") != "paper":
         return False
+    builtin = builtin_arena()
     try:
-        cfg = config_from_json(c, str(program_dir / "config.json"))
-    except ValueError as e:
+        mine = settings({"arena_sha256": builtin} | c, program_dir / "config.json")
+        paper = settings({"arena_sha256": builtin}, program_dir / "config.json")  # the defaults: the paper's
+    except CollectError as e:
         raise SystemExit(str(e)) from None
+    return mine == paper
 
-    def kept(protocol: Protocol) -> dict:
-        return {k: v for k, v in dataclasses.asdict(protocol).items() if k not in UNPOOLED}
-
-    return kept(cfg.protocol) == kept(Protocol()) and cfg.learner == LearnerConfig()
-
-
-BUILTIN_ARENA = load_arena("flocking").sha256
 
 PAPER_POINTS = (("pretrain", "after pretraining"), ("episodes_100000", "100,000 episodes"),
                 ("final", "200,000 episodes"))
@@ -294,13 +295,14 @@ def main(argv: list[str] | None = None) -> int:
             lines.append(f"| APF {name} | {a['episodes']} | " + " | ".join(f"{res[m]:.3f}" for m in METRICS) + " |")
         lines.append("")
     paper_programs = [name for name, rows in by_program.items() if rows and paper_protocol(raw / name)]
+    paper_rows = [r for name in paper_programs for r in by_program[name]]
     if paper_programs:
         lines += ["## Tables II and III on the paper's own protocol", "",
                   "Success on the 2,500 noise-free evaluation episodes of every run of the paper's protocol (preset "
                   "`paper`, learner and protocol unchanged), pooled over the programs "
                   + ", ".join(f"`{n}`" for n in paper_programs) + "; mean and 95% bootstrap interval over runs "
                   "(one run: its number alone). The paper's columns: its Tables II and III, means of 3 seeds.", "",
-                  *paper_table([r for n in paper_programs for r in by_program[n]]), "",
+                  *paper_table(paper_rows), "",
                   "The same as a picture: `paper_protocol.png`.", ""]
     for name, rows in by_program.items():
         if not rows:
@@ -322,7 +324,7 @@ def main(argv: list[str] | None = None) -> int:
                 w.writerow([name, r["algo"], r["seed"], r["point"], r["episodes"], *(r[f"eval/{m}"] for m in METRICS)])
     figures = 0
     if paper_programs:
-        fig = paper_figure([r for n in paper_programs for r in by_program[n]])
+        fig = paper_figure(paper_rows)
         fig.savefig(out / "paper_protocol.png", dpi=120)
         plt.close(fig)
         figures += 1

@@ -45,7 +45,7 @@ class CollectError(ValueError):
     """A run that cannot go into the raw folder, with one sentence saying why and what to do."""
 
 
-def _settings(config: dict, where: Path) -> dict:
+def settings(config: dict, where: Path) -> dict:
     """What must match for two runs to pool: the resolved protocol and learner, and the arena's hash."""
     from training.core.runner import config_from_json
 
@@ -114,7 +114,7 @@ def collect(run_dir: Path, dest: Path, replace: bool = False, part_way: bool = F
             base = read_config(dest)
         except RunFolderError as e:
             raise CollectError(str(e)) from None
-        mine, theirs = _settings(run, run_dir / "config.json"), _settings(base, dest / "config.json")
+        mine, theirs = settings(run, run_dir / "config.json"), settings(base, dest / "config.json")
         differ = sorted(k for k in mine.keys() | theirs.keys() if mine.get(k) != theirs.get(k))
         if differ:
             raise CollectError(f"{run_dir} ran another protocol than {dest}'s runs ({', '.join(differ)} differ): "
