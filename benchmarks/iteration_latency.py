@@ -177,11 +177,12 @@ def update_timer(env, cfg: LearnerConfig, steps: int, flagged: bool = False, mod
     return _ready(lambda: run(ts.nets, jnp.bool_(True)), steps)
 
 
-def baseline_us(directory: str, iterations: int, reps: int) -> float:
-    """The iteration latency of an older checkout, from its own train_throughput.py (one run)."""
+def baseline_us(directory: Path, iterations: int, reps: int) -> float:
+    """The iteration latency of an older checkout (resolved by trees.checkout), from its own train_throughput.py
+    (one run)."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "base.json"
-        trees.run(trees.checkout(directory), ["benchmarks/train_throughput.py", "--runs", "1", "--pretrain-steps", "10",
+        trees.run(directory, ["benchmarks/train_throughput.py", "--runs", "1", "--pretrain-steps", "10",
                   "--iterations", str(iterations), "--reps", str(reps), "--out", str(out)],
                   f"timing the baseline checkout {directory}")
         return json.loads(out.read_text())["rows"][0]["iteration_us"]
@@ -222,8 +223,7 @@ def main():
                          "body's instructions by kind and longest dependency chain beside each")
     ap.add_argument("--out", type=str, default=None)
     args = ap.parse_args()
-    for base in args.baseline:  # refused before anything is timed, not minutes in
-        trees.checkout(base)
+    bases = {base: trees.checkout(base) for base in args.baseline}  # refused before anything is timed, not minutes in
     env = mjflock.make("flocking")
     paper = LearnerConfig(learning_starts=32)  # the paper preset's sizes: 1 env, 1 update per transition
     if args.only_iteration:
@@ -299,8 +299,8 @@ def main():
     for _ in range(args.reps):
         for what, timer, transitions, runs in timers:
             row(what, best_us(timer, 1), transitions, runs)
-    for base in args.baseline:
-        row(f"iteration, baseline checkout {base}", baseline_us(base, args.iterations, args.reps))
+    for base, tree in bases.items():
+        row(f"iteration, baseline checkout {base}", baseline_us(tree, args.iterations, args.reps))
     for flags in args.xla_flags:
         row(f"iteration, XLA_FLAGS={flags}", flagged_us(flags, args.iterations, args.reps))
     if args.baseline or args.xla_flags:  # the iteration once more, after the subprocesses: the machine's drift

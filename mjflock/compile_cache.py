@@ -14,6 +14,11 @@ Where it goes:
 - else ``$XDG_CACHE_HOME/mjflock/jax`` (``~/.cache/mjflock/jax``). Delete it at any time to free the
   space; it grows by a few MB per configuration run.
 
+Processes may share the folder (two runs at once, the test workers): JAX writes each entry once, and a
+reader that meets an entry not yet whole fails to decompress it, warns "Error reading persistent
+compilation cache entry" and compiles instead. An entry torn for good (a process killed while writing
+it) gives that warning, and a compile, every time: delete the folder.
+
 JAX trusts what it loads from the cache: do not point it at a folder others can write to.
 """
 

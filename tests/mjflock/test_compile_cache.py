@@ -1,4 +1,5 @@
-"""mjflock/compile_cache.py: a program compiled by one process is loaded by the next, and the switches work."""
+"""mjflock/compile_cache.py: a program compiled by one process is loaded by the next, a torn entry is compiled
+again with a warning, and the switches work."""
 
 import os
 import subprocess
@@ -19,11 +20,13 @@ print(float(f(jnp.arange(64.0).reshape(8, 8) / 64)), len(hits))
 """
 
 
-def _process(env: dict) -> list[str]:
+def _process(env: dict, stderr: list | None = None) -> list[str]:
     base = {k: v for k, v in os.environ.items() if k not in {"JAX_COMPILATION_CACHE_DIR", compile_cache.ENV}}
     out = subprocess.run([sys.executable, "-c", SCRIPT], cwd=ROOT, capture_output=True, text=True, timeout=300,
                          env={**base, "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0", **env})
     assert out.returncode == 0, out.stderr
+    if stderr is not None:
+        stderr.append(out.stderr)
     return out.stdout.split()
 
 
@@ -34,6 +37,12 @@ def test_a_second_process_loads_what_the_first_compiled_with_the_same_result(tmp
     assert any(p.name.startswith("jit_") for p in folder.iterdir())
     second = _process({compile_cache.ENV: str(folder)})
     assert second[1] == first[1] and int(second[2]) >= 1  # loaded, not compiled: the same number
+    for entry in folder.glob("jit_*"):  # as a process killed while writing them would leave them
+        entry.write_bytes(entry.read_bytes()[: entry.stat().st_size // 2])
+    err = []
+    torn = _process({compile_cache.ENV: str(folder)}, err)
+    assert torn[1] == first[1] and torn[2] == "0"  # compiled again, the same number, and said so
+    assert "Error reading persistent compilation cache entry" in err[0]
     default = _process({"XDG_CACHE_HOME": str(tmp_path / "xdg")})
     assert default[0] == str(tmp_path / "xdg" / "mjflock" / "jax") and default[2] == "0"
 
