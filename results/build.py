@@ -309,7 +309,10 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{raw / name}: no evaluation rows yet, left out of the tables", file=sys.stderr)
             continue
         points = list(dict.fromkeys(r["point"] for r in rows))
-        paper = name == "main" or presets[name] == "paper"  # the paper's numbers beside ours
+        protocol = config(raw / name).get("protocol", {})  # the paper's numbers beside ours: the paper preset on
+        paper = name == "main" or (presets[name] == "paper"  # the paper's demonstrations (Tables II and III)
+                                   and protocol.get("demo_setting", "standard") == "standard"
+                                   and protocol.get("demo_episodes", 3000) == 3000)
         lines += [f"## Program `{name}`", "", *table(rows, points, paper), ""]
         spans = span_table(curves[name], targets[name]) if targets[name] else []
         if spans:
