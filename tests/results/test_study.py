@@ -106,10 +106,12 @@ def test_build_names_a_corrupt_metrics_line(tmp_path):
 
 def test_a_paper_schedule_program_shows_the_papers_numbers_and_borrows_only_its_schedules_maddpg(tmp_path, monkeypatch):
     raw = tmp_path / "raw"
-    for name, preset, algos in (("main", "cpu", ("pwd", "maddpg")), ("fewer", "cpu", ("pwd",)),
-                                ("paper_pwd", "paper", ("pwd",)), ("paper_svl", "paper", ("svl",))):
+    worse = {"demo_setting": "worse"}  # the paper's protocol on other demonstrations: not Table II's numbers
+    for name, preset, algos, protocol in (("main", "cpu", ("pwd", "maddpg"), {}), ("fewer", "cpu", ("pwd",), {}),
+                                          ("paper_pwd", "paper", ("pwd",), {}), ("paper_svl", "paper", ("svl",), {}),
+                                          ("paper_pwd_worse", "paper", ("pwd",), worse)):
         (raw / name).mkdir(parents=True)
-        (raw / name / "config.json").write_text(json.dumps({"preset": preset}))
+        (raw / name / "config.json").write_text(json.dumps({"preset": preset, "protocol": protocol}))
         train = [{"kind": "train", "algo": a, "seed": 0, "episodes": e, "phase": "online", "charts/success_rate": 0.5,
                   "charts/episode_return": -1.0} for a in algos for e in (10, 100)]
         rows = [_eval_row(a, 0, "final", 100, 0.8) for a in algos] + train
@@ -126,8 +128,9 @@ def test_a_paper_schedule_program_shows_the_papers_numbers_and_borrows_only_its_
     assert drawn["program fewer: training (exploring) episodes"] == {"pwd", "maddpg"}  # main's MADDPG, same schedule
     assert drawn["program paper_pwd: training (exploring) episodes"] == {"pwd"}  # no MADDPG on its schedule yet
     sections = (tmp_path / "tables.md").read_text().split("## Program ")
-    assert [("0.890 / 0.912" in s) for s in sections[1:]] == [False, True, True, False]  # fewer, main, paper_pwd, svl
-    assert "0.830 / 0.872" in sections[4]
+    # fewer, main, paper_pwd, paper_pwd_worse, paper_svl
+    assert [("0.890 / 0.912" in s) for s in sections[1:]] == [False, True, True, False, False]
+    assert "0.830 / 0.872" in sections[5] and "paper success" not in sections[4]
 
     # A MADDPG run on the paper's schedule: both paper programs draw it; main's cpu-schedule MADDPG stays out.
     (raw / "paper_maddpg").mkdir()
