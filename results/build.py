@@ -123,23 +123,39 @@ def builtin_arena() -> str:
     return load_arena("flocking").sha256
 
 
-def paper_protocol(program_dir: Path) -> bool:
-    """Whether the program's runs are the paper's own protocol: the ``paper`` preset with its protocol and learner
-    unchanged, on the built-in arena, as ``collect.settings`` compares runs (so settings that change no number,
-    ``collect.UNPOOLED``, may differ; a config without the arena's hash counts as the built-in arena). Such
-    programs pool into the paper-protocol table (``raw/paper_early*`` do not: other evaluation points, other
-    learner settings). ``collect.py`` keeps every run of one raw folder on its first run's settings, so the
-    folder's ``config.json`` speaks for all of them."""
+DEMOS = ("protocol.demo_setting", "protocol.demo_episodes")
+"""The settings that make a program's demonstrations the paper's Tables II and III's (standard, 3,000 episodes)."""
+
+
+def against_paper(program_dir: Path) -> tuple[dict, dict] | None:
+    """A ``paper``-preset program's settings and the paper protocol's, as ``collect.settings`` compares runs (so
+    settings that change no number, ``collect.UNPOOLED``, are left out; a config without the arena's hash counts
+    as the built-in arena); None for a program on another preset. ``collect.py`` keeps every run of one raw
+    folder on its first run's settings, so the folder's ``config.json`` speaks for all of them."""
     c = config(program_dir)
     if c.get("preset") != "paper":
-        return False
+        return None
     builtin = builtin_arena()
     try:
         mine = settings({"arena_sha256": builtin} | c, program_dir / "config.json")
         paper = settings({"arena_sha256": builtin}, program_dir / "config.json")  # the defaults: the paper's
     except CollectError as e:
         raise SystemExit(str(e)) from None
-    return mine == paper
+    return mine, paper
+
+
+def paper_protocol(against: tuple[dict, dict] | None) -> bool:
+    """Whether a program (its ``against_paper``) runs the paper's own protocol: the ``paper`` preset with its
+    protocol and learner unchanged, on the built-in arena. Such programs pool into the paper-protocol table
+    (``raw/paper_early*`` do not: other evaluation points, other learner settings)."""
+    return against is not None and against[0] == against[1]
+
+
+def paper_demos(against: tuple[dict, dict] | None) -> bool:
+    """Whether a ``paper``-preset program (its ``against_paper``) learns from the paper's demonstrations, so that
+    the paper's Tables II and III are its numbers to set beside (``raw/paper_early*`` are; ``paper_pwd_worse``
+    is not)."""
+    return against is not None and all(against[0][k] == against[1][k] for k in DEMOS)
 
 
 PAPER_POINTS = (("pretrain", "after pretraining"), ("episodes_100000", "100,000 episodes"),
@@ -294,7 +310,8 @@ def main(argv: list[str] | None = None) -> int:
         for name, res in a["settings"].items():
             lines.append(f"| APF {name} | {a['episodes']} | " + " | ".join(f"{res[m]:.3f}" for m in METRICS) + " |")
         lines.append("")
-    paper_programs = [name for name, rows in by_program.items() if rows and paper_protocol(raw / name)]
+    against = {name: against_paper(raw / name) for name in by_program}
+    paper_programs = [name for name, rows in by_program.items() if rows and paper_protocol(against[name])]
     paper_rows = [r for name in paper_programs for r in by_program[name]]
     if paper_programs:
         lines += ["## Tables II and III on the paper's own protocol", "",
@@ -309,10 +326,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{raw / name}: no evaluation rows yet, left out of the tables", file=sys.stderr)
             continue
         points = list(dict.fromkeys(r["point"] for r in rows))
-        protocol = config(raw / name).get("protocol", {})  # the paper's numbers beside ours: the paper preset on
-        paper = name == "main" or (presets[name] == "paper"  # the paper's demonstrations (Tables II and III)
-                                   and protocol.get("demo_setting", "standard") == "standard"
-                                   and protocol.get("demo_episodes", 3000) == 3000)
+        paper = name == "main" or paper_demos(against[name])  # the paper's numbers beside ours
         lines += [f"## Program `{name}`", "", *table(rows, points, paper), ""]
         spans = span_table(curves[name], targets[name]) if targets[name] else []
         if spans:
