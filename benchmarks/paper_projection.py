@@ -13,6 +13,7 @@ Evaluations (noise-free, batched) and checkpoints are not in the projection. The
 ``config.json`` beside the metrics, else the paper's (300,000 updates, 200,000 episodes).
 
     python benchmarks/paper_projection.py runs/pwd-paper/metrics.jsonl
+    python benchmarks/paper_projection.py results/raw/paper_pwd/metrics.jsonl.gz   # gzip-compressed rows
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+
+from training.core.runfolder import RunFolderError, read_metrics_text
 
 PAPER = {"pretrain_steps": 300_000, "episodes": 200_000}
 
@@ -77,14 +80,16 @@ def project(r: dict, t: dict) -> list[tuple[str, float]]:
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("metrics", type=Path, help="a run folder's metrics.jsonl")
+    ap.add_argument("metrics", type=Path, help="a run folder's metrics.jsonl (or a raw folder's metrics.jsonl.gz)")
     ap.add_argument("--seed", type=int, default=None,
                     help="the run of this seed, where one file holds several (default: the file's first run)")
     args = ap.parse_args(argv)
     if not args.metrics.is_file():
         raise SystemExit(f"no file {args.metrics}: give a run folder's metrics.jsonl")
     try:
-        rows = [json.loads(line) for line in args.metrics.read_text().splitlines() if line.strip()]
+        rows = [json.loads(line) for line in read_metrics_text(args.metrics).splitlines() if line.strip()]
+    except RunFolderError as e:
+        raise SystemExit(str(e)) from None
     except ValueError as e:
         raise SystemExit(f"{args.metrics} is not JSON lines ({e})") from None
     r, t = rates(rows, args.seed), totals(args.metrics)

@@ -3,8 +3,8 @@
     python results/build.py                                  # results/raw/ -> results/
     python results/build.py --raw /tmp/raw --out /tmp/tables  # another study's raw numbers, elsewhere
 
-Reads ``results/raw/<program>/metrics.jsonl`` (the evaluation rows every run writes, so a program stopped
-part-way still shows what it reached) and ``results/raw/apf.json``; writes ``results/tables.md`` (the
+Reads ``results/raw/<program>/metrics.jsonl.gz`` (or a plain ``metrics.jsonl``: the rows every run writes, so a
+program stopped part-way still shows what it reached) and ``results/raw/apf.json``; writes ``results/tables.md`` (the
 paper's Tables II and III from every program run on the paper's own protocol, pooled; then per program: the
 evaluations, and the exploring episodes' success by span of training episodes), ``results/per_seed.csv``,
 ``results/paper_protocol.png`` (that first table as a picture) and two figures per program:

@@ -5,16 +5,15 @@
     python results/collect.py runs/paper-cpu-svl-s0 paper_svl --replace  # the same runs again (after a resume)
     python results/collect.py runs/diag-x paper_x --part-way             # a run that has not finished yet
 
-``results/build.py`` pools the runs of one raw folder by their rows' (method, seed), so a folder
-holds every seed of one protocol: the first run's ``config.json``, ``eval.json`` and ``results.md``
-as they are, each later run's as ``config_<suffix>.json``, ... (suffix ``s<seed>``, with the methods
-first where they are not the folder's), and every run's rows in one ``metrics.jsonl``. This refuses,
-with one sentence and nothing written: a run whose protocol, learner or arena differs from the
-folder's (their numbers do not pool); runs already in the folder, unless ``--replace`` (which swaps
+``results/build.py`` pools the runs of one raw folder by their rows' (method, seed), so a folder holds
+every seed of one protocol: the first run's ``config.json``, ``eval.json`` and ``results.md`` as they
+are, each later run's as ``config_<suffix>.json``, ... (suffix ``s<seed>``, with the methods first where
+they are not the folder's), and every run's rows in one ``metrics.jsonl.gz`` (gzip: ``zcat`` reads it).
+This refuses, with one sentence and nothing written: a run whose protocol, learner or arena differs from
+the folder's (their numbers do not pool); runs already in the folder, unless ``--replace`` (which swaps
 their rows and files for the run folder's, and removes those of their files the run folder no longer
 has, such as a finished run's ``eval.json`` when a part-way run replaces it); a run without
-``results.md`` (not finished), unless ``--part-way``. Then run ``python results/build.py``.
-"""
+``results.md`` (not finished), unless ``--part-way``. Then run ``python results/build.py``. """
 
 from __future__ import annotations
 
@@ -31,11 +30,11 @@ sys.path[:0] = [str(ROOT), str(HERE)]
 
 from study import RAW_FILES  # noqa: E402
 
-from training.core.runfolder import RunFolderError, read_config  # noqa: E402
+from training.core.runfolder import METRICS, RunFolderError, metrics_file, read_config, write_metrics_gz  # noqa: E402
 from training.export import ExportError, read_metrics  # noqa: E402
 
-FILES = tuple(f for f in RAW_FILES if f != "metrics.jsonl")
-"""Each run's files beside its rows (``metrics.jsonl``, which the folder's runs share)."""
+FILES = tuple(f for f in RAW_FILES if f != METRICS)
+"""Each run's files beside its rows (``metrics.jsonl.gz``, which the folder's runs share)."""
 
 UNPOOLED = {"checkpoint_seconds", "record_episodes"}
 """Protocol settings that do not change a run's numbers: runs that differ only in them pool."""
@@ -63,6 +62,14 @@ def _runs(config: dict) -> list[tuple[str, int]]:
     """The (method, seed) pairs a run folder trained."""
     seed, n = int(config.get("seed", 0)), int(config.get("num_seeds", 1))
     return [(v, seed + s) for v in config.get("variants", []) for s in range(n)]
+
+
+def _metrics(folder: Path) -> Path | None:
+    """``folder``'s metrics file (``metrics.jsonl`` or ``metrics.jsonl.gz``), or None; :class:`CollectError` if both."""
+    try:
+        return metrics_file(folder)
+    except RunFolderError as e:
+        raise CollectError(str(e)) from None
 
 
 def _rows(folder: Path) -> list[dict]:
@@ -95,7 +102,7 @@ def collect(run_dir: Path, dest: Path, replace: bool = False, part_way: bool = F
         run = read_config(run_dir)
     except RunFolderError as e:
         raise CollectError(str(e)) from None
-    if not (run_dir / "metrics.jsonl").is_file():
+    if _metrics(run_dir) is None:
         raise CollectError(f"{run_dir} has no metrics.jsonl: it has not trained yet; collect it once it has.")
     if not (run_dir / "results.md").is_file() and not part_way:
         raise CollectError(f"{run_dir} has not finished (no results.md): resume it to the end "
@@ -104,9 +111,9 @@ def collect(run_dir: Path, dest: Path, replace: bool = False, part_way: bool = F
     new_rows = _rows(run_dir)
     pairs = set(_runs(run))
     if not dest.joinpath("config.json").is_file():
-        if dest.joinpath("metrics.jsonl").is_file():
-            raise CollectError(f"{dest} holds a metrics.jsonl but no config.json: restore its config.json (version "
-                               "control has it), or collect into a new raw folder.")
+        if _metrics(dest) is not None:
+            raise CollectError(f"{dest} holds rows ({_metrics(dest).name}) but no config.json: restore its config.json "
+                               "(version control has it), or collect into a new raw folder.")
         dest.mkdir(parents=True, exist_ok=True)
         suffix, kept = "", []
     else:
@@ -119,7 +126,7 @@ def collect(run_dir: Path, dest: Path, replace: bool = False, part_way: bool = F
         if differ:
             raise CollectError(f"{run_dir} ran another protocol than {dest}'s runs ({', '.join(differ)} differ): "
                                "their numbers do not pool; collect it into a raw folder of its own.")
-        kept = _rows(dest) if (dest / "metrics.jsonl").is_file() else []
+        kept = _rows(dest) if _metrics(dest) is not None else []
         there = sorted({(r.get("algo"), r.get("seed")) for r in kept} & pairs)
         if there and not replace:
             named = ", ".join(f"{a} seed {s}" for a, s in there)
@@ -137,7 +144,8 @@ def collect(run_dir: Path, dest: Path, replace: bool = False, part_way: bool = F
         elif replace and target.is_file():  # with --replace: the run's older file (a later state of it) would mislead
             target.unlink()
             dropped.append(target.name)
-    _write(dest / "metrics.jsonl", lines)
+    write_metrics_gz(dest, lines)
+    (dest / METRICS).unlink(missing_ok=True)  # a folder from before the rows were kept compressed
     done = max((r.get("episodes", 0) for r in new_rows if r.get("kind") == "train"), default=0)
     state = "finished" if (run_dir / "results.md").is_file() else f"part-way, {done:,} episodes"
     return (f"{run_dir} ({', '.join(f'{a} seed {s}' for a, s in sorted(pairs))}; {state}) -> {dest}"

@@ -3,13 +3,14 @@
     python results/study.py --budget-seconds 500            # run or resume until the budget is spent
     python results/study.py --list                          # what each program is and how far it got
 
-A program is several variants x seeds trained in ONE vmapped program (``training/core/runner.py``).
-Each has its run folder under ``results/runs/<name>/`` (git-ignored: it holds the checkpoints). A
-finished run (its ``results.md`` exists) is skipped; one that has a ``config.json`` resumes from its
-last checkpoint with ``--resume``; otherwise it starts. Every command stops itself and checkpoints
-when the budget runs out (``--stop-after-seconds``), so the study spans as many commands as it takes.
-After each program its raw numbers (``config.json``, ``metrics.jsonl``, ``eval.json``, ``results.md``)
-are copied to ``results/raw/<name>/``, from which ``results/build.py`` makes the tables and figures.
+A program is several variants x seeds trained in ONE vmapped program (``training/core/runner.py``). Each
+has its run folder under ``results/runs/<name>/`` (git-ignored: it holds the checkpoints). A finished
+run (its ``results.md`` exists) is skipped; one that has a ``config.json`` resumes from its last
+checkpoint with ``--resume``; otherwise it starts. Every command stops itself and checkpoints when the
+budget runs out (``--stop-after-seconds``), so the study spans as many commands as it takes. After each
+program its raw numbers (``config.json``, ``metrics.jsonl`` gzip-compressed as ``metrics.jsonl.gz``,
+``eval.json``, ``results.md``) are copied to ``results/raw/<name>/``, from which ``results/build.py``
+makes the tables and figures.
 
 MADDPG uses no demonstrations, so the demonstration programs (``worse``, ``fewer``) do not train it
 again: its rows there are the ``main`` program's runs.
@@ -28,6 +29,9 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
+sys.path.insert(0, str(ROOT))
+
+from training.core.runfolder import METRICS, write_metrics_gz  # noqa: E402
 
 # What every program shares beyond its preset (--preset: ``paper`` by default, the paper's protocol;
 # ``cpu`` is the CPU default's scaled schedule): the paper's 2,500 evaluation episodes, and no .rrd on
@@ -60,10 +64,15 @@ def command(name: str, run_dir: Path, seeds: int, seconds: float, extra: list[st
 
 
 def copy_raw(name: str, run_dir: Path, raw_root: Path) -> None:
+    """The run folder's raw numbers into ``raw_root/name``; its rows gzip-compressed, as ``metrics.jsonl.gz``."""
     dest = raw_root / name
     dest.mkdir(parents=True, exist_ok=True)
     for f in RAW_FILES:
-        if (run_dir / f).exists():
+        if f == METRICS:
+            if (run_dir / f).exists():
+                write_metrics_gz(dest, (run_dir / f).read_text())
+                (dest / f).unlink(missing_ok=True)
+        elif (run_dir / f).exists():
             shutil.copy2(run_dir / f, dest / f)
 
 

@@ -40,32 +40,36 @@ def _is_number(value: Any) -> bool:
 
 
 def read_metrics(run_dir: str | os.PathLike) -> list[tuple[int, dict[str, Any]]]:
-    """``(line number, row)`` for every non-blank line of ``run_dir/metrics.jsonl``.
+    """``(line number, row)`` for every non-blank line of ``run_dir/metrics.jsonl`` (or of
+    ``metrics.jsonl.gz``, as a raw folder of ``results/`` keeps them).
 
     Raises :class:`ExportError` for a missing file, a line that is not a JSON object, or a row
     without an integer ``"seed"``, a ``"kind"`` and a numeric ``"env_steps"`` or ``"episodes"``.
     """
-    path = Path(run_dir) / "metrics.jsonl"
-    if not path.is_file():
-        raise ExportError(f"{run_dir} has no metrics.jsonl: pass a run folder that training wrote "
-                          "(it holds config.json and metrics.jsonl).")
+    try:
+        path = runfolder.metrics_file(run_dir)
+        if path is None:
+            raise ExportError(f"{run_dir} has no metrics.jsonl: pass a run folder that training wrote "
+                              "(it holds config.json and metrics.jsonl).")
+        text = runfolder.read_metrics_text(path)
+    except runfolder.RunFolderError as e:
+        raise ExportError(str(e)) from None
     rows = []
-    with path.open() as f:
-        for lineno, line in enumerate(f, 1):
-            if not line.strip():
-                continue
-            try:
-                row = json.loads(line)
-            except json.JSONDecodeError as e:
-                raise ExportError(f"{path}, line {lineno}: not valid JSON ({e.msg}); repair or delete that line.") from None
-            if not isinstance(row, dict):
-                raise ExportError(f"{path}, line {lineno}: expected a JSON object, got {type(row).__name__}.")
-            if not isinstance(row.get("seed"), int) or isinstance(row.get("seed"), bool) or "kind" not in row:
-                raise ExportError(f"{path}, line {lineno}: every row needs an integer \"seed\" and a \"kind\".")
-            if not (_is_number(row.get("env_steps")) or _is_number(row.get("episodes"))):
-                raise ExportError(f"{path}, line {lineno}: the row has neither \"env_steps\" nor \"episodes\" "
-                                  "to place it on a step axis.")
-            rows.append((lineno, row))
+    for lineno, line in enumerate(text.splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError as e:
+            raise ExportError(f"{path}, line {lineno}: not valid JSON ({e.msg}); repair or delete that line.") from None
+        if not isinstance(row, dict):
+            raise ExportError(f"{path}, line {lineno}: expected a JSON object, got {type(row).__name__}.")
+        if not isinstance(row.get("seed"), int) or isinstance(row.get("seed"), bool) or "kind" not in row:
+            raise ExportError(f"{path}, line {lineno}: every row needs an integer \"seed\" and a \"kind\".")
+        if not (_is_number(row.get("env_steps")) or _is_number(row.get("episodes"))):
+            raise ExportError(f"{path}, line {lineno}: the row has neither \"env_steps\" nor \"episodes\" "
+                              "to place it on a step axis.")
+        rows.append((lineno, row))
     return rows
 
 
@@ -118,7 +122,7 @@ def write_tensorboard(run_dir: str | os.PathLike) -> Path:
     rows = read_metrics(run_dir)
     config = read_config(run_dir) if (Path(run_dir) / "config.json").is_file() else {}
     out = Path(run_dir) / "tensorboard"
-    for (algo, seed), run_rows in _by_run(rows, config, Path(run_dir) / "metrics.jsonl").items():
+    for (algo, seed), run_rows in _by_run(rows, config, runfolder.metrics_file(run_dir)).items():
         logdir = out / f"{algo}-seed{seed}"
         for old in logdir.glob("events.out.tfevents.*"):
             old.unlink()
@@ -180,8 +184,8 @@ def export_marl_eval(run_dirs: Sequence[str | os.PathLike], out_path: str | os.P
     for run_dir in run_dirs:
         config = read_config(run_dir)
         task = task_name or _task_of(config, run_dir)
-        path = Path(run_dir) / "metrics.jsonl"
         evals = [(n, r) for n, r in read_metrics(run_dir) if r["kind"] == "eval"]
+        path = runfolder.metrics_file(run_dir)
         if not evals:
             raise ExportError(f"{path} has no evaluation rows (\"kind\": \"eval\"): nothing to export.")
         for (algo, seed), rows in _by_run(evals, config, path).items():

@@ -40,7 +40,7 @@ from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.ticker import FixedLocator, FuncFormatter, MaxNLocator  # noqa: E402
 
 from training.core.outputs import OutputError, output_path  # noqa: E402
-from training.core.runfolder import RunFolderError, read_config  # noqa: E402
+from training.core.runfolder import RunFolderError, metrics_file, read_config, read_metrics_text  # noqa: E402
 from training.core.stats import bootstrap_ci  # noqa: E402
 
 SCALES = {"eval/success_rate": "fifth-root", "eval/return": "symlog", "charts/success_rate": "fifth-root",
@@ -90,7 +90,8 @@ def load_runs(runs, kind: str = "eval") -> list[dict]:
     """Every ``kind`` row of the run folders, each with ``"algo"`` and ``"run"`` (its folder) set.
 
     ``kind`` is ``"eval"`` (evaluations) or ``"train"`` (training rows of the online phase; pretraining
-    rows are left out). Raises :class:`NoRowsYet` (a :class:`RunError`) for a folder without ``metrics.jsonl``
+    rows are left out). A folder's rows are its ``metrics.jsonl``, or ``metrics.jsonl.gz`` (``results/raw/``).
+    Raises :class:`NoRowsYet` (a :class:`RunError`) for a folder without ``metrics.jsonl``
     or without rows of ``kind``, and :class:`RunError` for a line that is
     not JSON, or a row without an algorithm, seed or episode count.
     """
@@ -99,16 +100,16 @@ def load_runs(runs, kind: str = "eval") -> list[dict]:
     what = "evaluation" if kind == "eval" else "training"
     rows = []
     for run in map(Path, runs):
-        metrics = run / "metrics.jsonl"
-        if not metrics.is_file():
-            raise NoRowsYet(f"run folder '{run}' has no metrics.jsonl; give folders that training wrote "
-                           "(each holds config.json and metrics.jsonl).")
-        config = run / "config.json"
         try:
-            default_algo = read_config(run).get("algo") if config.is_file() else None
+            metrics = metrics_file(run)
+            if metrics is None:
+                raise NoRowsYet(f"run folder '{run}' has no metrics.jsonl; give folders that training wrote "
+                                "(each holds config.json and metrics.jsonl).")
+            default_algo = read_config(run).get("algo") if (run / "config.json").is_file() else None
+            text = read_metrics_text(metrics)
         except RunFolderError as e:
             raise RunError(str(e)) from None
-        for number, line in enumerate(metrics.read_text().splitlines(), 1):
+        for number, line in enumerate(text.splitlines(), 1):
             if not line.strip():
                 continue
             try:

@@ -1,5 +1,6 @@
 """benchmarks/paper_projection.py: a whole run's time from the rows of a part of it."""
 
+import gzip
 import json
 import sys
 
@@ -46,6 +47,13 @@ def test_the_command_reads_totals_from_the_config_and_says_when_it_cannot_projec
     out = capsys.readouterr().out
     assert "20,000 pretraining updates, 12,000 episodes" in out
     assert f"| whole run, L = 47 (paper) | {(20_000 * 0.0004 + 12_000 * 47 * 0.0005) / 60:.1f} min |" in out
+    packed = tmp_path / "metrics.jsonl.gz"  # as results/raw/ keeps them
+    packed.write_bytes(gzip.compress(m.read_bytes()))
+    pp.main([str(packed)])
+    assert capsys.readouterr().out.split("; ", 1)[1] == out.split("; ", 1)[1]
+    packed.write_bytes(b"not gzip")
+    with pytest.raises(SystemExit, match="is not a whole gzip file"):
+        pp.main([str(packed)])
     m.write_text("\n".join(json.dumps(r) for r in rows()[:3]))  # pretraining only
     pp.main([str(m)])
     assert "No projection" in capsys.readouterr().out

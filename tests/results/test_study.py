@@ -1,5 +1,6 @@
 """results/study.py and results/build.py: program states, commands, and tables rebuilt from raw numbers."""
 
+import gzip
 import importlib.util
 import json
 from pathlib import Path
@@ -64,7 +65,8 @@ def test_build_makes_tables_csv_and_figures_from_raw_rows(tmp_path, capsys):
     train = [{"kind": "train", "algo": a, "seed": s, "episodes": e, "phase": "online", "charts/success_rate": v,
               "charts/episode_return": -v}
              for a in ("pwd", "maddpg") for s in range(3) for e, v in ((100, 0.2), (9000, 0.7))]
-    (raw / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows + train) + "\n")
+    # As results/raw/ keeps them: gzip-compressed (the "fewer" folder below holds plain rows; both are read).
+    (raw / "metrics.jsonl.gz").write_bytes(gzip.compress(("\n".join(json.dumps(r) for r in rows + train) + "\n").encode()))
     (raw / "config.json").write_text(json.dumps({"preset": "cpu", "protocol": {"episodes": 12000}}))
     (tmp_path / "raw" / "apf.json").write_text(json.dumps({"episodes": 10, "settings": {"standard": {
         "success_rate": 0.8, "return": -2.0, "flock_distance": 1.1, "length": 38.0, "force": 13.0}}}))
@@ -235,3 +237,18 @@ def test_the_paper_protocol_table_pools_the_programs_on_that_protocol_and_only_t
     with pytest.raises(SystemExit, match=r"paper_maddpg/config.json holds settings this mjflock does not know: "
                                          r"learner\.nope\."):
         build.main(["--raw", str(raw), "--out", str(tmp_path)])
+
+
+def test_copy_raw_keeps_the_rows_compressed_and_replaces_a_plain_copy(tmp_path):
+    run = tmp_path / "runs" / "main"
+    run.mkdir(parents=True)
+    text = json.dumps(_eval_row("pwd", 0, "final", 12000, 0.7)) + "\n"
+    (run / "metrics.jsonl").write_text(text)
+    (run / "config.json").write_text("{}")
+    old = tmp_path / "raw" / "main"
+    old.mkdir(parents=True)
+    (old / "metrics.jsonl").write_text("rows of an earlier copy\n")  # from before raw rows were compressed
+    study.copy_raw("main", run, tmp_path / "raw")
+    assert sorted(p.name for p in old.iterdir()) == ["config.json", "metrics.jsonl.gz"]
+    assert gzip.decompress((old / "metrics.jsonl.gz").read_bytes()).decode() == text
+    assert (run / "metrics.jsonl").read_text() == text  # the run folder is left as it was

@@ -153,3 +153,20 @@ def test_cli(tmp_path, capsys):
         main(["marl-eval", str(run), "--out", str(tmp_path / "r.json")])
     assert (tmp_path / "r.json").read_bytes() == before
     main(["marl-eval", str(run), "--out", str(tmp_path / "r.json"), "--overwrite"])
+
+
+def test_a_raw_folders_compressed_rows_export_as_the_plain_ones(tmp_path):
+    import gzip
+
+    plain = _run(tmp_path / "plain")
+    packed = _run(tmp_path / "packed")
+    (packed / "metrics.jsonl.gz").write_bytes(gzip.compress((packed / "metrics.jsonl").read_bytes()))
+    (packed / "metrics.jsonl").unlink()
+    export_marl_eval([plain], tmp_path / "plain.json")
+    export_marl_eval([packed], tmp_path / "packed.json")
+    assert (tmp_path / "plain.json").read_text() == (tmp_path / "packed.json").read_text()
+    lines = gzip.decompress((packed / "metrics.jsonl.gz").read_bytes()).decode().splitlines()
+    lines[2] = lines[2][:20]
+    (packed / "metrics.jsonl.gz").write_bytes(gzip.compress("\n".join(lines).encode()))
+    with pytest.raises(ExportError, match=r"metrics\.jsonl\.gz, line 3: not valid JSON"):
+        write_tensorboard(packed)

@@ -187,3 +187,17 @@ def test_cli_default_metrics_follow_the_kind(tmp_path, capsys, monkeypatch):
     assert plots.DEFAULT_METRICS["train"] == ("charts/success_rate", "charts/episode_return")
     with pytest.raises(plots.RunError, match="eval/success_rate"):  # what --kind train used to plot by default
         plots.plot(plots.load_runs([run], kind="train"), metrics=plots.DEFAULT_METRICS["eval"])
+
+
+def test_compressed_rows_load_as_the_plain_ones_and_a_broken_archive_is_named(tmp_path, runs):
+    import gzip
+
+    plain = plots.load_runs(runs)
+    for run in runs:
+        (run / "metrics.jsonl.gz").write_bytes(gzip.compress((run / "metrics.jsonl").read_bytes()))
+        (run / "metrics.jsonl").unlink()
+    assert [{k: v for k, v in r.items() if k != "run"} for r in plots.load_runs(runs)] == \
+        [{k: v for k, v in r.items() if k != "run"} for r in plain]
+    (runs[0] / "metrics.jsonl.gz").write_bytes(b"\x1f\x8b not gzip")
+    with pytest.raises(plots.RunError, match="is not a whole gzip file"):
+        plots.load_runs(runs)
