@@ -20,30 +20,28 @@ print(float(f(jnp.arange(64.0).reshape(8, 8) / 64)), len(hits))
 """
 
 
-def _process(env: dict, stderr: list | None = None) -> list[str]:
+def _process(env: dict) -> tuple[list[str], str]:
+    """The script's printed fields (cache folder, number, cache hits) and its stderr."""
     base = {k: v for k, v in os.environ.items() if k not in {"JAX_COMPILATION_CACHE_DIR", compile_cache.ENV}}
     out = subprocess.run([sys.executable, "-c", SCRIPT], cwd=ROOT, capture_output=True, text=True, timeout=300,
                          env={**base, "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0", **env})
     assert out.returncode == 0, out.stderr
-    if stderr is not None:
-        stderr.append(out.stderr)
-    return out.stdout.split()
+    return out.stdout.split(), out.stderr
 
 
 def test_a_second_process_loads_what_the_first_compiled_with_the_same_result(tmp_path):
     folder = tmp_path / "cache"
-    first = _process({compile_cache.ENV: str(folder)})
+    first, _ = _process({compile_cache.ENV: str(folder)})
     assert first[0] == str(folder) and first[2] == "0"  # nothing to load yet: compiled, and written
     assert any(p.name.startswith("jit_") for p in folder.iterdir())
-    second = _process({compile_cache.ENV: str(folder)})
+    second, _ = _process({compile_cache.ENV: str(folder)})
     assert second[1] == first[1] and int(second[2]) >= 1  # loaded, not compiled: the same number
     for entry in folder.glob("jit_*"):  # as a process killed while writing them would leave them
         entry.write_bytes(entry.read_bytes()[: entry.stat().st_size // 2])
-    err = []
-    torn = _process({compile_cache.ENV: str(folder)}, err)
+    torn, err = _process({compile_cache.ENV: str(folder)})
     assert torn[1] == first[1] and torn[2] == "0"  # compiled again, the same number, and said so
-    assert "Error reading persistent compilation cache entry" in err[0]
-    default = _process({"XDG_CACHE_HOME": str(tmp_path / "xdg")})
+    assert "Error reading persistent compilation cache entry" in err
+    default, _ = _process({"XDG_CACHE_HOME": str(tmp_path / "xdg")})
     assert default[0] == str(tmp_path / "xdg" / "mjflock" / "jax") and default[2] == "0"
 
 
