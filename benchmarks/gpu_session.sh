@@ -12,8 +12,9 @@
 #   bash benchmarks/gpu_session.sh paper     # ~5 min: 230 s of a paper-preset run (run_s against the projection)
 #
 # Run from the repository root on the device machine, carrying .whl (bash ../shared/device/fetch-wheels.sh)
-# with its viewer-only wheels deleted (rm .whl/mujoco_studio-* .whl/pyopengl-* .whl/glfw-*: the tree and what is
-# carried may total 64 MiB, which results/raw/ and the full .whl/ passed on 2026-12-20; import mujoco skips rendering without them)
+# (the tree and what is carried may total 64 MiB: the full .whl/ is 29 MB, the tree 11 MB since results/raw/ keeps its
+# rows gzip-compressed; where that is not enough, rm .whl/mujoco_studio-* .whl/pyopengl-* .whl/glfw-*, viewer-only wheels:
+# import mujoco skips rendering without them)
 # and, for `measure`, the baseline archive named by BASELINE (default 771687c: git archive of that commit's
 # mjflock training benchmarks assets). Everything it keeps is written under $OUT, one .tgz per step
 # (unpack here: for f in FILES_AT/*.tgz; do tar xzf $f -C DIR; done).
