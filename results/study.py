@@ -42,7 +42,13 @@ PROGRAMS: dict[str, list[str]] = {
     "main": ["--variants", "pwd", "maddpg", "svl", "marlwd", "pwd_no_bc", "pwd_no_rl", "pwd_no_overfitting"],
     "worse": ["--variants", "pwd", "svl", "marlwd", "--protocol.demo-setting", "worse"],
     "fewer": ["--variants", "pwd", "svl", "marlwd", "--protocol.demo-episodes", "1500"],
+    # "main" in two programs, for GPU sessions too short for its seven variants in one (a session lends at
+    # most 30 GPU minutes, and a run folder's checkpoints, 120 MB per run, cannot follow it to the next):
+    # Table II's four methods, then the three ablations. Run only when named (--programs).
+    "table2": ["--variants", "pwd", "maddpg", "svl", "marlwd"],
+    "ablations": ["--variants", "pwd_no_bc", "pwd_no_rl", "pwd_no_overfitting"],
 }
+DEFAULT_PROGRAMS = ["main", "worse", "fewer"]
 
 RAW_FILES = ("config.json", "metrics.jsonl", "eval.json", "results.md")
 
@@ -93,7 +99,9 @@ def apf_row(raw_root: Path, episodes: int = 2500) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--programs", nargs="+", default=list(PROGRAMS), choices=list(PROGRAMS))
+    ap.add_argument("--programs", nargs="+", default=DEFAULT_PROGRAMS, choices=list(PROGRAMS),
+                    help=f"which programs, in order (default: {' '.join(DEFAULT_PROGRAMS)}; table2 + ablations "
+                         "are main split in two)")
     ap.add_argument("--preset", default="paper", choices=["paper", "cpu", "smoke"],
                     help="the schedule of new programs: paper (the paper's protocol), cpu (the CPU default's) or smoke "
                          "(seconds, for trying the script)")

@@ -43,6 +43,19 @@ def test_list_shows_a_finished_program_without_a_command(tmp_path, capsys):
     assert out[1].startswith("worse: not started: ") and "training.compare" in out[1]
 
 
+def test_table2_and_ablations_split_main_and_run_only_when_named(tmp_path, capsys):
+    def variants(name):
+        args = study.PROGRAMS[name]
+        return args[args.index("--variants") + 1:]
+
+    assert sorted(variants("table2") + variants("ablations")) == sorted(variants("main"))
+    assert "table2" not in study.DEFAULT_PROGRAMS and "ablations" not in study.DEFAULT_PROGRAMS
+    assert study.main(["--list", "--runs-dir", str(tmp_path), "--raw-dir", str(tmp_path / "raw"),
+                       "--programs", "table2", "--seeds", "5"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert len(out) == 1 and out[0].startswith("table2: not started: ") and "--variants pwd maddpg svl marlwd" in out[0]
+
+
 def test_a_preset_after_the_separator_replaces_the_schedules():
     cmd = study.command("fewer", Path("/nonexistent"), 2, 60, ["--preset", "smoke"])
     assert cmd.count("--preset") == 1 and cmd[cmd.index("--preset") + 1] == "smoke"

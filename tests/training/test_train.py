@@ -367,6 +367,29 @@ def test_no_gpu_dot_merger_reaches_the_compiler_options():
         jax.jit(lambda x: x + 4, compiler_options={"xla_gpu_dot_merger_threshold_mbx": 0})(1)
 
 
+def test_the_gpu_defaults_are_the_fast_options_and_leave_a_cpu_run_as_the_paper_orders_it():
+    """Session 24 measured sample-first + CONCURRENT at half the iteration of XLA's defaults on an H100: they
+    are the GPU's defaults. On a CPU the run keeps Algorithm 1's store-first order; --no-gpu-sample-first
+    keeps it on a GPU too, and --learner.sample-first turns it on everywhere."""
+    from training.core.cli import parse
+    from training.core.runner import compiler_options, for_backend
+
+    cfg = parse(("pwd",), ["--preset", "paper"])
+    assert cfg.gpu_scheduling == "CONCURRENT" and cfg.gpu_sample_first and not cfg.learner.sample_first
+    opts = compiler_options(cfg.gpu_scheduling, cfg.gpu_dot_merger)
+    assert opts == {"xla_gpu_command_buffer_scheduling_mode": "CONCURRENT"}
+    assert for_backend(cfg, "gpu").learner.sample_first
+    assert not for_backend(cfg, "cpu").learner.sample_first
+    assert for_backend(cfg, "cpu") is cfg  # nothing else changes on a CPU
+    gpu = for_backend(cfg, "gpu")
+    assert dataclasses.replace(gpu, learner=cfg.learner) == cfg  # only learner.sample_first changes on a GPU
+    paper_order = parse(("pwd",), ["--preset", "paper", "--no-gpu-sample-first"])
+    assert not for_backend(paper_order, "gpu").learner.sample_first
+    everywhere = parse(("pwd",), ["--preset", "paper", "--learner.sample-first"])
+    assert for_backend(everywhere, "cpu").learner.sample_first
+    assert parse(("pwd",), ["--preset", "paper", "--gpu-scheduling", "default"]).gpu_scheduling == "default"
+
+
 def test_cli_help_documents_options():
     p = subprocess.run([sys.executable, "-m", "training.pwd", "--help"], capture_output=True, text=True, timeout=120)
     assert p.returncode == 0 and p.stdout.lstrip().startswith("usage: python -m training.pwd ")

@@ -74,7 +74,8 @@ class LearnerConfig:
     are stored; they join the minibatches from the next iteration on. The paper's Algorithm 1 stores
     first (off), so a transition can be in the minibatch of its own iteration's update (chance about
     32/size per agent). On, the update needs nothing of the env step, and a GPU can run the two side
-    by side (``benchmarks/iteration_latency.py``)."""
+    by side (``benchmarks/iteration_latency.py``). On a GPU the runner turns it on unless
+    ``--no-gpu-sample-first`` (``RunConfig.gpu_sample_first``)."""
     demo_batch: int = 8
     """Demonstration samples added to every online update when ``Switches.online_demo`` is on (MARLwD)."""
     demo_td: bool = True

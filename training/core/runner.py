@@ -126,10 +126,18 @@ class RunConfig:
     distributed: bool = False
     """Call ``jax.distributed.initialize()`` first: one process per host, each started with the same command
     (the README's "Run the paper (GPU)")."""
-    gpu_scheduling: Literal["default", "LHS", "CONCURRENT", "SERIALIZE"] = "default"
+    gpu_scheduling: Literal["default", "LHS", "CONCURRENT", "SERIALIZE"] = "CONCURRENT"
     """How XLA orders the kernels of a GPU program's CUDA graphs (``xla_gpu_command_buffer_scheduling_mode``):
-    'default' leaves XLA's choice (LHS: one after another); CONCURRENT orders them only by the buffers
-    they share, so independent kernels run side by side. No effect on a CPU."""
+    CONCURRENT (the default since 2026-12-21) orders them only by the buffers they share, so independent
+    kernels run side by side; 'default' leaves XLA's choice (LHS: one after another). Same numbers either
+    way; with ``gpu_sample_first`` it halved a ``paper`` iteration on an H100 (157 to 78 µs,
+    ``benchmarks/gpu_session24/``). No effect on a CPU."""
+    gpu_sample_first: bool = True
+    """On a GPU, train with ``learner.sample_first`` on: an iteration's minibatches are drawn before its
+    transitions are stored, so that the update need not wait for the env step (the paper's Algorithm 1
+    stores first; a transition then joins the minibatches one iteration later). config.json records
+    ``learner.sample_first`` as the run used it. ``--no-gpu-sample-first`` keeps the paper's order on a GPU
+    too; ``--learner.sample-first`` turns it on everywhere. No effect on a CPU."""
     gpu_dot_merger: bool = True
     """Let XLA's dot merger join matrix products that share an operand into one (``xla_gpu_dot_merger_threshold_mb``):
     the critic's TD pass and the actor loss's pass through it then run as one product per layer (1-2
@@ -159,6 +167,15 @@ class RunConfig:
         self.protocol.validate()
         self.learner.validate()
         return self
+
+
+def for_backend(config: RunConfig, backend: str | None = None) -> RunConfig:
+    """``config`` as it trains on ``backend`` (None: JAX's default backend): on a GPU, ``gpu_sample_first``
+    turns ``learner.sample_first`` on. What :class:`Program` runs and records in config.json."""
+    backend = jax.default_backend() if backend is None else backend
+    if backend == "gpu" and config.gpu_sample_first and not config.learner.sample_first:
+        return dataclasses.replace(config, learner=dataclasses.replace(config.learner, sample_first=True))
+    return config
 
 
 def _to_jsonable(x):
@@ -331,7 +348,7 @@ class Program:
     def __init__(self, config: RunConfig):
         from training.variants import VARIANTS, stacked
 
-        self.cfg = config.validate()
+        self.cfg = config = for_backend(config.validate())
         self.env = mjflock.make(config.arena)
         self.learner = Learner(self.env, config.learner)
         self.runs = [(v, config.seed + s) for v in config.variants for s in range(config.num_seeds)]
