@@ -88,15 +88,18 @@ def online_rows(program_dir: Path, target: int | None) -> list[dict]:
     return kept
 
 
-def maddpg_curves(name: str, trains: dict[str, list[dict]], presets: dict[str, str | None]) -> list[dict]:
+def maddpg_curves(name: str, trains: dict[str, list[dict]], presets: dict[str, str | None],
+                  backends: dict[str, str] | None = None) -> list[dict]:
     """MADDPG's training rows for program ``name``'s curves when it trained no MADDPG of its own.
 
     MADDPG uses no demonstrations, so a program that leaves it out (``worse``, ``fewer``, ``paper_pwd``)
     is drawn beside the MADDPG runs of a program on the same schedule: those that trained the most
-    episodes, ``main``'s among equals, else the first such program by name. None if the program has its
+    episodes, among equals those of the same backend (``backends``: 'cpu' or 'gpu' per program, from
+    :func:`backend`), then ``main``'s, else the first such program by name. None if the program has its
     own MADDPG rows, no rows at all, or no program on its schedule has MADDPG (a program on the paper's
     schedule never borrows the ``cpu`` schedule's curves).
     """
+    backends = backends or {}
     own = trains[name]
     if not own or any(r["algo"] == "maddpg" for r in own):
         return []
@@ -107,8 +110,15 @@ def maddpg_curves(name: str, trains: dict[str, list[dict]], presets: dict[str, s
         return []
     # The MADDPG runs that got furthest (a program stopped part-way, ``paper_early``, lends only if none
     # went further), then main's, then by name.
-    best = min(candidates, key=lambda n: (-max(r["episodes"] for r in candidates[n]), n != "main", n))
+    best = min(candidates, key=lambda n: (-max(r["episodes"] for r in candidates[n]),
+                                          backends.get(n) != backends.get(name), n != "main", n))
     return candidates[best]
+
+
+def backend(config: dict) -> str | None:
+    """'cpu' or 'gpu': what a program's config.json says it ran on (its ``device``), None if it does not say."""
+    device = config.get("device")
+    return None if device is None else ("cpu" if device == "cpu" else "gpu")
 
 
 def config(program_dir: Path) -> dict:
@@ -296,7 +306,8 @@ def main(argv: list[str] | None = None) -> int:
     presets = {name: c.get("preset") for name, c in configs.items()}
     targets = {name: c.get("protocol", {}).get("episodes") for name, c in configs.items()}
     trains = {name: online_rows(raw / name, targets[name]) for name in by_program}
-    curves = {name: trains[name] + maddpg_curves(name, trains, presets) for name in by_program}
+    backends = {name: backend(c) for name, c in configs.items()}
+    curves = {name: trains[name] + maddpg_curves(name, trains, presets, backends) for name in by_program}
     try:  # the header names the raw folder as the repository does, or as given
         shown = raw.resolve().relative_to(HERE.parent)
     except ValueError:

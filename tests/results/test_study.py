@@ -212,6 +212,17 @@ def test_a_program_borrows_the_maddpg_runs_that_trained_furthest():
     del trains["paper_maddpg"], presets["paper_maddpg"]
     assert build.maddpg_curves("paper_pwd", trains, presets) == rows("maddpg", 10000)  # the only one on its schedule
     assert build.maddpg_curves("paper_early", trains, presets) == []  # it has its own
+    # Of two that trained as far, the one of the same backend: a CPU program is drawn beside CPU MADDPG runs.
+    gpu_maddpg = [_online("maddpg", 1, e, 0.9) for e in (100, 200000)]
+    trains |= {"paper_maddpg": rows("maddpg", 200000), "gpu_table2": gpu_maddpg + rows("pwd", 200000)}
+    presets |= {"paper_maddpg": "paper", "gpu_table2": "paper"}
+    backends = {"paper_pwd": "cpu", "paper_maddpg": "cpu", "gpu_table2": "gpu", "paper_early": "cpu", "main": "gpu"}
+    assert build.maddpg_curves("paper_pwd", trains, presets, backends) == trains["paper_maddpg"]
+    assert build.maddpg_curves("paper_pwd", trains, presets) == gpu_maddpg  # by name alone: gpu_table2 first
+    backends["paper_pwd"] = "gpu"
+    assert build.maddpg_curves("paper_pwd", trains, presets, backends) == gpu_maddpg
+    assert build.backend({"device": "cpu"}) == "cpu" and build.backend({"device": "NVIDIA H200"}) == "gpu"
+    assert build.backend({}) is None
 
 
 def test_the_paper_protocol_table_pools_the_programs_on_that_protocol_and_only_those(tmp_path):
