@@ -381,6 +381,8 @@ def test_the_gpu_defaults_are_the_fast_options_and_leave_a_cpu_run_as_the_paper_
     assert for_backend(cfg, "gpu").learner.sample_first
     assert not for_backend(cfg, "cpu").learner.sample_first
     assert for_backend(cfg, "cpu") is cfg  # nothing else changes on a CPU
+    resumed = dataclasses.replace(cfg, resume=True, run_dir="runs/x")
+    assert for_backend(resumed, "gpu") is resumed  # a resumed run keeps the order its config.json records
     gpu = for_backend(cfg, "gpu")
     assert dataclasses.replace(gpu, learner=cfg.learner) == cfg  # only learner.sample_first changes on a GPU
     paper_order = parse(("pwd",), ["--preset", "paper", "--no-gpu-sample-first"])

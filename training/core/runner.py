@@ -171,9 +171,11 @@ class RunConfig:
 
 def for_backend(config: RunConfig, backend: str | None = None) -> RunConfig:
     """``config`` as it trains on ``backend`` (None: JAX's default backend): on a GPU, ``gpu_sample_first``
-    turns ``learner.sample_first`` on. What :class:`Program` runs and records in config.json."""
+    turns ``learner.sample_first`` on for a new run. What :class:`Program` runs and records in config.json.
+    A resumed run trains as its config.json says, whatever the backend (a run folder of a CPU, or of an
+    mjflock before this option, goes on in the store-first order it began in)."""
     backend = jax.default_backend() if backend is None else backend
-    if backend == "gpu" and config.gpu_sample_first and not config.learner.sample_first:
+    if backend == "gpu" and config.gpu_sample_first and not config.learner.sample_first and not config.resume:
         return dataclasses.replace(config, learner=dataclasses.replace(config.learner, sample_first=True))
     return config
 
