@@ -109,7 +109,7 @@ def maddpg_curves(name: str, trains: dict[str, list[dict]], presets: dict[str, s
     if not candidates:
         return []
     # The MADDPG runs that got furthest (a program stopped part-way, ``paper_early``, lends only if none
-    # went further), then main's, then by name.
+    # went further), then those of the same backend, then main's, then by name.
     best = min(candidates, key=lambda n: (-max(r["episodes"] for r in candidates[n]),
                                           backends.get(n) != backends.get(name), n != "main", n))
     return candidates[best]
