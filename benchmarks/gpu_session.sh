@@ -14,6 +14,8 @@
 #                                            #   PwD-MARL, MADDPG, SVL-MARL and MARLwD x SEEDS (default 5) in one
 #                                            #   program (results/study.py --programs table2), resumed from /tmp/study,
 #                                            #   so only on the same warm machine: fire each call right after the last
+#   PROGRAM=ablations bash benchmarks/gpu_session.sh program   # the same for any of results/study.py's programs
+#                                            #   (ablations, worse, fewer: 15 runs at 5 seeds, ~20 GPU min each)
 #
 # Run from the repository root on the device machine, carrying .whl (bash ../shared/device/fetch-wheels.sh)
 # (the tree and what is carried may total 64 MiB: the full .whl/ is 29 MB, the tree 11 MB since results/raw/ keeps its
@@ -24,7 +26,7 @@
 # (unpack here: for f in FILES_AT/*.tgz; do tar xzf $f -C DIR; done).
 set -uo pipefail
 mode="${1:-}"
-case "$mode" in first|measure|study|paper|table2) ;; *) echo "usage: bash benchmarks/gpu_session.sh first|measure|study|paper|table2" >&2; exit 2;; esac
+case "$mode" in first|measure|study|paper|table2|program) ;; *) echo "usage: bash benchmarks/gpu_session.sh first|measure|study|paper|table2|program" >&2; exit 2;; esac
 : "${OUT:?OUT must name the folder whose files come back (the device machine sets it)}"
 BASELINE="${BASELINE:-771687c}"
 if ! python3 -c "import mujoco.mjx" 2>/dev/null && [ ! -d /tmp/site/mujoco ]; then  # the device machine has no mujoco
@@ -98,12 +100,13 @@ case "$mode" in
   paper)
     paper_run 290 230 8
     bundle paper ;;
-  table2)  # the raw numbers as they stand after this call (eval rows at 100,000 / 200,000 once crossed)
+  table2|program)  # the raw numbers as they stand after this call (eval rows at 100,000 / 200,000 once crossed)
+    program=table2; [ "$mode" = program ] && program="${PROGRAM:?PROGRAM must name a program of results/study.py}"
     mkdir -p /tmp/raw && cp -n results/raw/apf.json /tmp/raw/  # the APF row is the repository's (no GPU time on it)
-    timeout 590 python3 results/study.py --programs table2 --preset "${PRESET:-paper}" --seeds "${SEEDS:-5}" --budget-seconds "${BUDGET:-480}" \
+    timeout 590 python3 results/study.py --programs "$program" --preset "${PRESET:-paper}" --seeds "${SEEDS:-5}" --budget-seconds "${BUDGET:-480}" \
       --runs-dir /tmp/study --raw-dir /tmp/raw -- --protocol.checkpoint-seconds 600 > "$OUT/study.log" 2>&1
     echo "study exited with $? (124: cut off; the checkpoint of the call before stays in /tmp/study)"
     quiet "$OUT/study.log" 12
-    tar czf "$OUT/raw.tgz" -C /tmp raw ;;  # then here: tar xzf raw.tgz -C /tmp, and copy /tmp/raw/table2 into results/raw/
+    tar czf "$OUT/raw.tgz" -C /tmp raw ;;  # then here: tar xzf raw.tgz -C /tmp, and copy /tmp/raw/$program into results/raw/gpu_$program
 esac
 ls -la "$OUT"
