@@ -107,6 +107,6 @@ case "$mode" in
       --runs-dir /tmp/study --raw-dir /tmp/raw -- --protocol.checkpoint-seconds 600 > "$OUT/study.log" 2>&1
     echo "study exited with $? (124: cut off; the checkpoint of the call before stays in /tmp/study)"
     quiet "$OUT/study.log" 12
-    tar czf "$OUT/raw.tgz" -C /tmp raw ;;  # then here: tar xzf raw.tgz -C /tmp, and copy /tmp/raw/$program into results/raw/gpu_$program
+    tar czf "$OUT/raw.tgz" -C /tmp raw ;;  # then here: tar xzf raw.tgz -C /tmp, and copy /tmp/raw/<program> into results/raw/gpu_<program>
 esac
 ls -la "$OUT"
