@@ -5,9 +5,11 @@
 
 Reads ``results/raw/<program>/metrics.jsonl.gz`` (or a plain ``metrics.jsonl``: the rows every run writes, so a
 program stopped part-way still shows what it reached) and ``results/raw/apf.json``; writes ``results/tables.md`` (the
-paper's Tables II and III from every program run on the paper's own protocol, pooled; then per program: the
+paper's Tables II and III from every program run on the paper's own protocol, pooled, then from those run with the
+GPU's minibatch order; then per program: the
 evaluations, and the exploring episodes' success by span of training episodes), ``results/per_seed.csv``,
-``results/paper_protocol.png`` (that first table as a picture) and two figures per program:
+``results/paper_protocol.png`` (that first table as a picture; ``paper_protocol_gpu.png`` the same for the GPU
+programs, whose minibatch order alone differs, pooled apart) and two figures per program:
 ``results/curves_<program>.png``, the training curves (success and return of the exploring episodes against
 training episodes, each seed averaged over 40 equal spans of episodes, then over seeds; success on a
 fifth-root axis and reward on a symlog axis, as the paper's Fig. 3-6), and ``results/eval_<program>.png``, the
@@ -161,6 +163,21 @@ def paper_protocol(against: tuple[dict, dict] | None) -> bool:
     return against is not None and against[0] == against[1]
 
 
+GPU_ORDER = {"learner.sample_first": True}
+"""The one setting in which a GPU run of the paper's protocol differs from it by default: each iteration's
+minibatches are drawn before its transition is stored (``RunConfig.gpu_sample_first``), not after."""
+
+
+def paper_protocol_gpu(against: tuple[dict, dict] | None) -> bool:
+    """Whether a program (its ``against_paper``) runs the paper's protocol but for the GPU's minibatch order
+    (``GPU_ORDER``) alone. Such programs pool into a table of their own, beside the paper-protocol one."""
+    if against is None:
+        return False
+    mine, paper = against
+    differ = {k for k in mine.keys() | paper.keys() if mine.get(k) != paper.get(k)}
+    return differ == GPU_ORDER.keys() and all(mine.get(k) == v for k, v in GPU_ORDER.items())
+
+
 def paper_demos(against: tuple[dict, dict] | None) -> bool:
     """Whether a ``paper``-preset program (its ``against_paper``) learns from the paper's demonstrations, so that
     the paper's Tables II and III are its numbers to set beside (``raw/paper_early*`` are; ``paper_pwd_worse``
@@ -190,7 +207,7 @@ def paper_table(rows: list[dict]) -> list[str]:
     return lines
 
 
-def paper_figure(rows: list[dict]):
+def paper_figure(rows: list[dict], title: str = "The paper's protocol"):
     """The paper-protocol table as a picture: per method, each run's success at 100,000 and 200,000 episodes
     (dots), their mean (a bar) and the paper's number (a cross)."""
     algos = [a for a in NAMES if any(r["algo"] == a for r in rows)]
@@ -213,7 +230,7 @@ def paper_figure(rows: list[dict]):
     axes[1].plot([], [], "o", color="tab:blue", label="our runs (bar: their mean)")
     axes[1].plot([], [], "x", color="tab:red", mew=2, label="the paper (mean of 3 seeds)")
     axes[1].legend(loc="lower right")
-    fig.suptitle("The paper's protocol: success at 100,000 and 200,000 episodes")
+    fig.suptitle(f"{title}: success at 100,000 and 200,000 episodes")
     fig.tight_layout()
     return fig
 
@@ -322,16 +339,25 @@ def main(argv: list[str] | None = None) -> int:
             lines.append(f"| APF {name} | {a['episodes']} | " + " | ".join(f"{res[m]:.3f}" for m in METRICS) + " |")
         lines.append("")
     against = {name: against_paper(raw / name) for name in by_program}
-    paper_programs = [name for name, rows in by_program.items() if rows and paper_protocol(against[name])]
-    paper_rows = [r for name in paper_programs for r in by_program[name]]
-    if paper_programs:
-        lines += ["## Tables II and III on the paper's own protocol", "",
-                  "Success on the 2,500 noise-free evaluation episodes of every run of the paper's protocol (preset "
-                  "`paper`, learner and protocol unchanged), pooled over the programs "
-                  + ", ".join(f"`{n}`" for n in paper_programs) + "; mean and 95% bootstrap interval over runs "
+    pooled = []  # (figure, its title, the pooled rows): the paper's protocol, then it with the GPU's order
+    for figure, title, heading, which, what in (
+            ("paper_protocol.png", "The paper's protocol", "the paper's own protocol", paper_protocol,
+             "of the paper's protocol (preset `paper`, learner and protocol unchanged)"),
+            ("paper_protocol_gpu.png", "The paper's protocol, GPU minibatch order",
+             "the paper's protocol with the GPU's minibatch order", paper_protocol_gpu,
+             "of the paper's protocol with the GPU's one default change (`learner.sample_first`: each iteration's "
+             "minibatches drawn before its transition is stored, where Algorithm 1 and the CPU store it first)")):
+        names = [name for name, rows in by_program.items() if rows and which(against[name])]
+        if not names:
+            continue
+        rows = [r for name in names for r in by_program[name]]
+        pooled.append((figure, title, rows))
+        lines += [f"## Tables II and III on {heading}", "",
+                  f"Success on the 2,500 noise-free evaluation episodes of every run {what}, pooled over the programs "
+                  + ", ".join(f"`{n}`" for n in names) + "; mean and 95% bootstrap interval over runs "
                   "(one run: its number alone). The paper's columns: its Tables II and III, means of 3 seeds.", "",
-                  *paper_table(paper_rows), "",
-                  "The same as a picture: `paper_protocol.png`.", ""]
+                  *paper_table(rows), "",
+                  f"The same as a picture: `{figure}`.", ""]
     for name, rows in by_program.items():
         if not rows:
             print(f"{raw / name}: no evaluation rows yet, left out of the tables", file=sys.stderr)
@@ -351,9 +377,9 @@ def main(argv: list[str] | None = None) -> int:
             for r in rows:
                 w.writerow([name, r["algo"], r["seed"], r["point"], r["episodes"], *(r[f"eval/{m}"] for m in METRICS)])
     figures = 0
-    if paper_programs:
-        fig = paper_figure(paper_rows)
-        fig.savefig(out / "paper_protocol.png", dpi=120)
+    for figure, title, rows in pooled:
+        fig = paper_figure(rows, title)
+        fig.savefig(out / figure, dpi=120)
         plt.close(fig)
         figures += 1
     for name, rows in by_program.items():

@@ -242,6 +242,11 @@ def test_the_paper_protocol_table_pools_the_programs_on_that_protocol_and_only_t
                         [_eval_row("pwd", 0, "final", 200000, 0.2)]),
         "main": ({"preset": "cpu"}, [_eval_row("pwd", 0, "final", 12000, 0.3)]),
         "paper_mine": ({"preset": "paper", "arena_sha256": "0" * 64}, [_eval_row("pwd", 0, "final", 200000, 0.4)]),
+        # The GPU's minibatch order: a table of its own; with it and another change, in neither table.
+        "gpu_table2": ({"preset": "paper", "learner": {"sample_first": True}},
+                       [_eval_row("pwd", s, "final", 200000, v) for s, v in ((0, 0.95), (1, 0.97))]),
+        "gpu_worse": ({"preset": "paper", "learner": {"sample_first": True}, "protocol": {"demo_setting": "worse"}},
+                      [_eval_row("pwd", 0, "final", 200000, 0.5)]),
     }
     for name, (cfg, rows) in programs.items():
         (raw / name).mkdir(parents=True)
@@ -249,13 +254,17 @@ def test_the_paper_protocol_table_pools_the_programs_on_that_protocol_and_only_t
         (raw / name / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
     assert build.main(["--raw", str(raw), "--out", str(tmp_path)]) == 0
     section = (tmp_path / "tables.md").read_text().split("## Tables II and III on the paper's own protocol")[1]
-    section = section.split("## Program ")[0]
+    section, gpu = section.split("## Program ")[0].split("## Tables II and III on the paper's protocol with the GPU's")
     assert "pooled over the programs `paper_maddpg`, `paper_pwd`, `paper_pwd_s2`;" in section
     assert ("| PwD-MARL | 3 (0, 1, 2) | 0.700 [0.700, 0.700] | 0.920 [0.900, 0.940] | 0.920 [0.910, 0.930] (2 of 3 runs)"
             " | 0.890 | 0.912 |") in section
     assert "| MADDPG | 1 (0) | - | - | 0.880 | 0.858 | 0.876 |" in section
     assert section.count("| PwD-MARL |") == 1  # the other programs' rows (0.1 to 0.4) pooled nowhere
     assert "`paper_protocol.png`" in section and (tmp_path / "paper_protocol.png").stat().st_size > 1000
+    assert "pooled over the programs `gpu_table2`;" in gpu
+    assert "| PwD-MARL | 2 (0, 1) | - | - | 0.960 [0.950, 0.970] |" in gpu
+    assert gpu.count("| PwD-MARL |") == 1 and "| MADDPG |" not in gpu
+    assert "`paper_protocol_gpu.png`" in gpu and (tmp_path / "paper_protocol_gpu.png").stat().st_size > 1000
     # A config.json this mjflock cannot read: one sentence naming the file, not a traceback.
     (raw / "paper_maddpg" / "config.json").write_text(json.dumps({"preset": "paper", "learner": {"nope": 1}}))
     with pytest.raises(SystemExit, match=r"paper_maddpg/config.json holds settings this mjflock does not know: "
