@@ -174,8 +174,7 @@ def paper_protocol_gpu(against: tuple[dict, dict] | None) -> bool:
     if against is None:
         return False
     mine, paper = against
-    differ = {k for k in mine.keys() | paper.keys() if mine.get(k) != paper.get(k)}
-    return differ == GPU_ORDER.keys() and all(mine.get(k) == v for k, v in GPU_ORDER.items())
+    return {k: mine.get(k) for k in mine.keys() | paper.keys() if mine.get(k) != paper.get(k)} == GPU_ORDER
 
 
 def paper_demos(against: tuple[dict, dict] | None) -> bool:
