@@ -15,7 +15,7 @@
 #                                            #   program (results/study.py --programs table2), resumed from /tmp/study,
 #                                            #   so only on the same warm machine: fire each call right after the last
 #   PROGRAM=ablations bash benchmarks/gpu_session.sh program   # the same for any of results/study.py's programs
-#                                            #   (ablations, worse, fewer: 15 runs at 5 seeds, 14-17 GPU min each;
+#                                            #   (ablations, worse, fewer: 15 runs at 5 seeds, 14-19 GPU min each;
 #                                            #   BUDGET=540 twice and a short third call: ~1,450 device s with the start)
 #
 # Run from the repository root on the device machine, carrying .whl (bash ../shared/device/fetch-wheels.sh)
