@@ -18,7 +18,7 @@ Training curves (the paper's figures plot success during training)::
     python -m viz.plots runs/A --kind train --bins 40 --metrics charts/success_rate charts/episode_return
 
 plot the ``"kind": "train"`` rows of the online phase, each seed averaged within ``--bins`` equal
-spans of training episodes first, then across seeds.
+spans of training episodes first, then across seeds; a curve ends where its shortest seed does.
 """
 
 from __future__ import annotations
@@ -144,7 +144,9 @@ def curves(rows: list[dict], metric: str, bins: int | None = None) -> dict[str, 
     Without ``bins``, a point is an evaluation point: rows that name their ``"point"`` are grouped by
     it (at the mean of their episode counts), others by their episode count. With ``bins``, the
     episodes from 0 to the largest are cut into that many equal spans; each seed's rows in a span are
-    averaged first, and a point (at the span's middle) is the mean over seeds.
+    averaged first, and a point (at the span's middle) is the mean over seeds. Spans past the episodes
+    every seed of the algorithm has reached (a run stopped part-way, beside others that went further) are
+    left out, so that a curve's end is not the mean of the furthest seeds alone.
     """
     if bins is not None and int(bins) < 1:
         raise RunError(f"bins must be a positive number, not {bins}.")
@@ -156,12 +158,15 @@ def curves(rows: list[dict], metric: str, bins: int | None = None) -> dict[str, 
         top = max(float(r["episodes"]) for r in rows) or 1.0
         width = top / int(bins)
         by: dict[str, dict[int, dict[tuple, list[float]]]] = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
+        furthest: dict[str, dict[tuple, float]] = defaultdict(lambda: defaultdict(float))
         for r in rows:
-            b = min(int(float(r["episodes"]) / width), int(bins) - 1)
-            by[r["algo"]][b][(r.get("run"), r["seed"])].append(float(r[metric]))
+            b, key = min(int(float(r["episodes"]) / width), int(bins) - 1), (r.get("run"), r["seed"])
+            by[r["algo"]][b][key].append(float(r[metric]))
+            furthest[r["algo"]][key] = max(furthest[r["algo"]][key], float(r["episodes"]))
         for algo, spans in sorted(by.items()):
+            reached = min(furthest[algo].values())  # by every seed: spans starting past it are left out
             out[algo] = np.array([((b + 0.5) * width, *interval([np.mean(v) for v in seeds.values()]), len(seeds))
-                                  for b, seeds in sorted(spans.items())])
+                                  for b, seeds in sorted(spans.items()) if b * width <= reached])
         return out
     groups: dict[str, dict[object, tuple[list[float], list[float]]]] = defaultdict(dict)
     for r in rows:

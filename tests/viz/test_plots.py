@@ -170,6 +170,25 @@ def test_training_rows_binned_per_seed_then_across_seeds(tmp_path):
     assert len(fig.axes[0].lines) == 1
 
 
+def test_binned_curve_leaves_out_spans_some_seeds_have_not_reached(tmp_path):
+    """A run stopped part-way beside one that went further: the mean over seeds stops where the shorter ends."""
+    def train_row(seed, episodes, success):
+        return {"kind": "train", "seed": seed, "episodes": episodes, "charts/success_rate": success, "phase": "online"}
+
+    run = write_run(tmp_path / "pwd", "pwd", [
+        train_row(0, 10, 0.2), train_row(1, 20, 0.4),  # span [0, 50): both seeds
+        train_row(0, 60, 0.6), train_row(0, 100, 1.0),  # span [50, 100]: seed 0 alone
+    ])
+    rows = plots.load_runs([run], kind="train")
+    c = plots.curves(rows, "charts/success_rate", bins=2)["pwd"]
+    np.testing.assert_allclose(c[:, [0, 1, 4]], [[25, 0.3, 2]])
+    # A span inside the runs that one seed logged no row in (rows are sparse) stays, with the seeds it has.
+    sparse = write_run(tmp_path / "svl", "svl", [train_row(0, 10, 0.2), train_row(0, 40, 0.5), train_row(0, 90, 0.8),
+                                                 train_row(1, 10, 0.4), train_row(1, 90, 1.0)])
+    c = plots.curves(plots.load_runs([sparse], kind="train"), "charts/success_rate", bins=3)["svl"]
+    np.testing.assert_allclose(c[:, [0, 1, 4]], [[15, 0.3, 2], [45, 0.5, 1], [75, 0.9, 2]])
+
+
 def test_cli_default_metrics_follow_the_kind(tmp_path, capsys, monkeypatch):
     """With --kind train and no --metrics, the training rows' success rate and return are plotted."""
     rows = [{"kind": "train", "phase": "online", "seed": 0, "episodes": e, "charts/success_rate": s,
