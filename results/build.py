@@ -9,7 +9,9 @@ paper's Tables II and III from every program run on the paper's own protocol, po
 GPU's minibatch order; then per program: the
 evaluations, and the exploring episodes' success by span of training episodes), ``results/per_seed.csv``,
 ``results/paper_protocol.png`` (that first table as a picture; ``paper_protocol_gpu.png`` the same for the GPU
-programs, whose minibatch order alone differs, pooled apart) and two figures per program:
+programs, whose minibatch order alone differs, pooled apart), ``results/demonstrations.png`` and
+``demonstrations_gpu.png`` (each method on the standard, worse and fewer demonstrations of those two protocols,
+the paper's Section IV-E, beside MADDPG; tables of the same in ``tables.md``) and two figures per program:
 ``results/curves_<program>.png``, the training curves (success and return of the exploring episodes against
 training episodes, each seed averaged over 40 equal spans of episodes, then over seeds; success on a
 fifth-root axis and reward on a symlog axis, as the paper's Fig. 3-6), and ``results/eval_<program>.png``, the
@@ -34,6 +36,7 @@ sys.path[:0] = [str(HERE.parent), str(HERE)]  # the package, and collect.py besi
 
 import matplotlib.pyplot as plt  # noqa: E402  (viz.plots, imported below, switches it to the headless Agg backend)
 from collect import CollectError, settings  # noqa: E402
+from matplotlib.patches import Patch  # noqa: E402
 
 from mjflock.arena import load_arena  # noqa: E402
 from training.core.stats import summary_cell, summary_stats  # noqa: E402
@@ -184,6 +187,29 @@ def paper_demos(against: tuple[dict, dict] | None) -> bool:
     return against is not None and all(against[0][k] == against[1][k] for k in DEMOS)
 
 
+def demonstrations(against: tuple[dict, dict] | None, base: dict) -> str | None:
+    """Which demonstrations a program (its ``against_paper``) learns from, where it differs from the paper's
+    protocol in ``base`` (``{}``: none; ``GPU_ORDER``) and in its demonstrations alone: "standard" (the
+    paper's Tables II and III), "worse", "fewer: 1,500 episodes"; None for any other program."""
+    if against is None:
+        return None
+    mine, paper = against
+    rest = {k: mine.get(k) for k in mine.keys() | paper.keys() if mine.get(k) != paper.get(k) and k not in DEMOS}
+    if rest != base:
+        return None
+    setting, episodes = mine[DEMOS[0]], mine[DEMOS[1]]
+    if episodes == paper[DEMOS[1]]:
+        return setting
+    size = f"{episodes:,} episodes"
+    which = "fewer" if episodes < paper[DEMOS[1]] else "more"
+    return f"{which}: {size}" if setting == paper[DEMOS[0]] else f"{setting}, {size}"
+
+
+def settings_order(setting: str) -> tuple:
+    """The paper's order of the sets of demonstrations: standard, worse, fewer, then any other."""
+    return (setting != "standard", setting != "worse", not setting.startswith("fewer"), setting)
+
+
 PAPER_POINTS = (("pretrain", "after pretraining"), ("episodes_100000", "100,000 episodes"),
                 ("final", "200,000 episodes"))
 
@@ -230,6 +256,75 @@ def paper_figure(rows: list[dict], title: str = "The paper's protocol"):
     axes[1].plot([], [], "x", color="tab:red", mew=2, label="the paper (mean of 3 seeds)")
     axes[1].legend(loc="lower right")
     fig.suptitle(f"{title}: success at 100,000 and 200,000 episodes")
+    fig.tight_layout()
+    return fig
+
+
+def demos_methods(rows: list[dict]) -> list[str]:
+    """The methods of a demonstrations comparison: those with runs on more than one set of demonstrations, then
+    MADDPG (none: the reference)."""
+    algos = [a for a in NAMES if len({r["setting"] for r in rows if r["algo"] == a}) > 1]
+    return algos + (["maddpg"] if any(r["algo"] == "maddpg" for r in rows) else [])
+
+
+def demos_table(rows: list[dict]) -> list[str]:
+    """Success per method and set of demonstrations (``rows``' ``"setting"``) at the paper protocol's points."""
+    groups: dict[tuple[str, str, str], list[float]] = {}
+    runs: dict[tuple[str, str], set] = {}
+    for r in rows:
+        groups.setdefault((r["algo"], r["setting"], r["point"]), []).append(r["eval/success_rate"])
+        runs.setdefault((r["algo"], r["setting"]), set()).add((r["program"], r["seed"]))
+    head = ["method", "demonstrations", "runs", *(label for _, label in PAPER_POINTS)]
+    lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    for algo in demos_methods(rows):
+        for setting in sorted({st for a, st in runs if a == algo}, key=settings_order):
+            n = len(runs[(algo, setting)])
+            cells = []
+            for point, _ in PAPER_POINTS:
+                values = groups.get((algo, setting, point), [])
+                cell = summary_cell(summary_stats(values)) if values else "-"
+                cells.append(cell + (f" ({len(values)} of {n} runs)" if values and len(values) < n else ""))
+            shown = "none" if algo == "maddpg" else setting
+            lines.append(f"| {NAMES[algo]} | {shown} | {n} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def demos_figure(rows: list[dict], title: str):
+    """``demos_table`` as a picture: per method, one bar per set of demonstrations (its runs' mean) and a dot
+    per run, after pretraining, at 100,000 and at 200,000 episodes."""
+    algos = demos_methods(rows)
+    settings = sorted({r["setting"] for r in rows if r["algo"] != "maddpg"}, key=settings_order)
+    colors = dict(zip(settings, plt.rcParams["axes.prop_cycle"].by_key()["color"], strict=False))
+    width = 0.8 / max(1, len(settings))
+    runs: dict[tuple[str, str], set] = {}
+    for r in rows:
+        runs.setdefault((r["algo"], "" if r["algo"] == "maddpg" else r["setting"]), set()).add((r["program"], r["seed"]))
+    fig, axes = plt.subplots(1, len(PAPER_POINTS), figsize=(14, 4), sharey=True)
+    for ax, (point, label) in zip(axes, PAPER_POINTS, strict=True):
+        for i, algo in enumerate(algos):
+            for j, setting in enumerate(settings):
+                values = [r["eval/success_rate"] for r in rows
+                          if r["algo"] == algo and r["point"] == point and (algo == "maddpg" or r["setting"] == setting)]
+                if not values or (algo == "maddpg" and j):
+                    continue
+                x = i if algo == "maddpg" else i - 0.4 + width * (j + 0.5)
+                color = "tab:gray" if algo == "maddpg" else colors[setting]
+                ax.bar(x, sum(values) / len(values), width=width, color=color, alpha=0.35)
+                ax.plot([x] * len(values), values, "o", color=color, ms=3)
+                n = len(runs[(algo, "" if algo == "maddpg" else setting)])
+                if len(values) < n:  # a program part-way: say how many of its runs got here
+                    ax.text(x, max(values) + 0.01, f"{len(values)} of {n}", ha="center", fontsize="x-small")
+        ax.set_xticks(range(len(algos)), [NAMES[a] for a in algos], rotation=20, ha="right")
+        ax.set_title(label)
+        ax.grid(axis="y", alpha=0.3)
+    values = [r["eval/success_rate"] for r in rows if r["algo"] in algos]
+    axes[0].set_ylim(max(0.0, min(values, default=0.0) - 0.05), 1.0)
+    axes[0].set_ylabel("noise-free success rate")
+    handles = [Patch(color=colors[setting], alpha=0.35, label=setting) for setting in settings]
+    handles.append(Patch(color="tab:gray", alpha=0.35, label="none (MADDPG)"))
+    axes[0].legend(handles=handles, title="demonstrations", loc="upper right", fontsize="small")  # beside no bar:
+    # MARLwD and MADDPG do not pretrain
+    fig.suptitle(f"{title}: success by set of demonstrations (bars: the runs' mean; dots: runs)")
     fig.tight_layout()
     return fig
 
@@ -357,6 +452,25 @@ def main(argv: list[str] | None = None) -> int:
                   "(one run: its number alone). The paper's columns: its Tables II and III, means of 3 seeds.", "",
                   *paper_table(rows), "",
                   f"The same as a picture: `{figure}`.", ""]
+    demos = []  # (figure, its title, the rows, each with its program's "setting"): the CPU's, then the GPU's
+    for figure, title, heading, base in (
+            ("demonstrations.png", "The paper's protocol", "the paper's own protocol", {}),
+            ("demonstrations_gpu.png", "The paper's protocol, GPU minibatch order",
+             "the paper's protocol with the GPU's minibatch order", GPU_ORDER)):
+        kinds = {name: demonstrations(against[name], base) for name in by_program if by_program[name]}
+        names = [name for name, kind in kinds.items() if kind is not None]
+        if len({kinds[name] for name in names}) < 2:
+            continue
+        rows = [r | {"setting": kinds[name]} for name in names for r in by_program[name]]
+        demos.append((figure, title, rows))
+        lines += [f"## The demonstrations on {heading} (the paper's Section IV-E)", "",
+                  "Success on the 2,500 noise-free evaluation episodes per method and set of demonstrations, pooled "
+                  "over the programs " + "; ".join(
+                      f"{kind}: " + ", ".join(f"`{n}`" for n in names if kinds[n] == kind)
+                      for kind in sorted({kinds[n] for n in names}, key=settings_order)) + "; mean and 95% "
+                  "bootstrap interval over runs (one run: its number alone). MADDPG learns from none: the "
+                  "reference. The paper gives curves only (its Fig. 5 and 6).", "",
+                  *demos_table(rows), "", f"The same as a picture: `{figure}`.", ""]
     for name, rows in by_program.items():
         if not rows:
             print(f"{raw / name}: no evaluation rows yet, left out of the tables", file=sys.stderr)
@@ -376,6 +490,11 @@ def main(argv: list[str] | None = None) -> int:
             for r in rows:
                 w.writerow([name, r["algo"], r["seed"], r["point"], r["episodes"], *(r[f"eval/{m}"] for m in METRICS)])
     figures = 0
+    for figure, title, rows in demos:
+        fig = demos_figure(rows, title)
+        fig.savefig(out / figure, dpi=120)
+        plt.close(fig)
+        figures += 1
     for figure, title, rows in pooled:
         fig = paper_figure(rows, title)
         fig.savefig(out / figure, dpi=120)

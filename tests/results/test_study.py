@@ -225,6 +225,14 @@ def test_a_program_borrows_the_maddpg_runs_that_trained_furthest():
     assert build.backend({}) is None
 
 
+def _write_programs(raw, programs):
+    """Raw program folders from {name: (config.json, rows)}."""
+    for name, (cfg, rows) in programs.items():
+        (raw / name).mkdir(parents=True)
+        (raw / name / "config.json").write_text(json.dumps(cfg))
+        (raw / name / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+
+
 def test_the_paper_protocol_table_pools_the_programs_on_that_protocol_and_only_those(tmp_path):
     raw = tmp_path / "raw"
     programs = {  # name: (config.json, rows)
@@ -248,13 +256,11 @@ def test_the_paper_protocol_table_pools_the_programs_on_that_protocol_and_only_t
         "gpu_worse": ({"preset": "paper", "learner": {"sample_first": True}, "protocol": {"demo_setting": "worse"}},
                       [_eval_row("pwd", 0, "final", 200000, 0.5)]),
     }
-    for name, (cfg, rows) in programs.items():
-        (raw / name).mkdir(parents=True)
-        (raw / name / "config.json").write_text(json.dumps(cfg))
-        (raw / name / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    _write_programs(raw, programs)
     assert build.main(["--raw", str(raw), "--out", str(tmp_path)]) == 0
     section = (tmp_path / "tables.md").read_text().split("## Tables II and III on the paper's own protocol")[1]
-    section, gpu = section.split("## Program ")[0].split("## Tables II and III on the paper's protocol with the GPU's")
+    section = section.split("## The demonstrations on")[0]  # then the tables of the demonstrations, then programs
+    section, gpu = section.split("## Tables II and III on the paper's protocol with the GPU's")
     assert "pooled over the programs `paper_maddpg`, `paper_pwd`, `paper_pwd_s2`;" in section
     assert ("| PwD-MARL | 3 (0, 1, 2) | 0.700 [0.700, 0.700] | 0.920 [0.900, 0.940] | 0.920 [0.910, 0.930] (2 of 3 runs)"
             " | 0.890 | 0.912 |") in section
@@ -270,6 +276,42 @@ def test_the_paper_protocol_table_pools_the_programs_on_that_protocol_and_only_t
     with pytest.raises(SystemExit, match=r"paper_maddpg/config.json holds settings this mjflock does not know: "
                                          r"learner\.nope\."):
         build.main(["--raw", str(raw), "--out", str(tmp_path)])
+
+
+def test_the_demonstrations_table_sets_each_methods_sets_of_demonstrations_side_by_side(tmp_path):
+    raw = tmp_path / "raw"
+    programs = {  # name: (config.json, rows)
+        "paper_pwd": ({"preset": "paper"}, [_eval_row("pwd", s, "final", 200000, v) for s, v in ((0, 0.9), (1, 0.92))]),
+        "paper_maddpg": ({"preset": "paper"}, [_eval_row("maddpg", 0, "final", 200000, 0.88)]),
+        "paper_pwd_no_rl": ({"preset": "paper"}, [_eval_row("pwd_no_rl", 0, "final", 200000, 0.5)]),  # one set only
+        "paper_pwd_worse": ({"preset": "paper", "protocol": {"demo_setting": "worse"}},
+                            [_eval_row("pwd", 0, "pretrain", 0, 0.77), _eval_row("pwd", 0, "final", 200000, 0.93)]),
+        # Part-way: one of its two runs evaluated at 200,000 so far.
+        "paper_pwd_fewer": ({"preset": "paper", "protocol": {"demo_episodes": 1500}},
+                            [_eval_row("pwd", 0, "pretrain", 0, 0.55), _eval_row("pwd", 1, "pretrain", 0, 0.57),
+                             _eval_row("pwd", 1, "final", 200000, 0.94)]),
+        # The worse demonstrations and another learner setting: in no demonstrations table.
+        "paper_pwd_worse_ls": ({"preset": "paper", "learner": {"learning_starts": 20000},
+                                "protocol": {"demo_setting": "worse"}}, [_eval_row("pwd", 0, "final", 200000, 0.1)]),
+        # The GPU's minibatch order on the standard demonstrations alone: one set, no GPU demonstrations table.
+        "gpu_table2": ({"preset": "paper", "learner": {"sample_first": True}},
+                       [_eval_row("pwd", 0, "final", 200000, 0.95)]),
+    }
+    _write_programs(raw, programs)
+    assert build.main(["--raw", str(raw), "--out", str(tmp_path)]) == 0
+    tables = (tmp_path / "tables.md").read_text()
+    assert "## The demonstrations on the paper's protocol with the GPU" not in tables
+    section = tables.split("## The demonstrations on the paper's own protocol")[1].split("## Program ")[0]
+    assert ("pooled over the programs standard: `paper_maddpg`, `paper_pwd`, `paper_pwd_no_rl`; worse: "
+            "`paper_pwd_worse`; fewer: 1,500 episodes: `paper_pwd_fewer`;") in section
+    assert [line for line in section.splitlines() if line.startswith("| ") and "---" not in line][1:] == [
+        "| PwD-MARL | standard | 2 | - | - | 0.910 [0.900, 0.920] |",
+        "| PwD-MARL | worse | 1 | 0.770 | - | 0.930 |",
+        "| PwD-MARL | fewer: 1,500 episodes | 2 | 0.560 [0.550, 0.570] | - | 0.940 (1 of 2 runs) |",
+        "| MADDPG | none | 1 | - | - | 0.880 |",
+    ]  # PwD no RL, on one set of demonstrations alone, has nothing to set beside
+    assert (tmp_path / "demonstrations.png").stat().st_size > 1000
+    assert not (tmp_path / "demonstrations_gpu.png").exists()
 
 
 def test_copy_raw_keeps_the_rows_compressed_and_replaces_a_plain_copy(tmp_path):
