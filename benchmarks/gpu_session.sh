@@ -103,7 +103,7 @@ case "$mode" in
     bundle paper ;;
   table2|program)  # the raw numbers as they stand after this call (eval rows at 100,000 / 200,000 once crossed)
     program=table2; [ "$mode" = program ] && program="${PROGRAM:?PROGRAM must name a program of results/study.py}"
-    mkdir -p /tmp/raw && cp -n results/raw/apf.json /tmp/raw/  # the APF row is the repository's (no GPU time on it)
+    mkdir -p /tmp/raw && { [ -e /tmp/raw/apf.json ] || cp results/raw/apf.json /tmp/raw/; }  # the APF row is the repository's (no GPU time on it)
     timeout 590 python3 results/study.py --programs "$program" --preset "${PRESET:-paper}" --seeds "${SEEDS:-5}" --budget-seconds "${BUDGET:-480}" \
       --runs-dir /tmp/study --raw-dir /tmp/raw -- --protocol.checkpoint-seconds 600 > "$OUT/study.log" 2>&1
     echo "study exited with $? (124: cut off; the checkpoint of the call before stays in /tmp/study)"
