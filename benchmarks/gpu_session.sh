@@ -17,6 +17,8 @@
 #   PROGRAM=ablations bash benchmarks/gpu_session.sh program   # the same for any of results/study.py's programs
 #                                            #   (ablations, worse, fewer: 15 runs at 5 seeds, 14-19 GPU min each;
 #                                            #   BUDGET=540 twice and a short third call: ~1,450 device s with the start)
+#   FIRST_SEED=5 PROGRAM=table2 bash benchmarks/gpu_session.sh program   # seeds 5-9 of a program (10 seeds in
+#                                            #   all, five at a time: one 30-minute hold does not hold ten)
 #
 # Run from the repository root on the device machine, carrying .whl (bash ../shared/device/fetch-wheels.sh)
 # (the tree and what is carried may total 64 MiB: the full .whl/ is 29 MB, the tree 11 MB since results/raw/ keeps its
@@ -104,10 +106,11 @@ case "$mode" in
   table2|program)  # the raw numbers as they stand after this call (eval rows at 100,000 / 200,000 once crossed)
     program=table2; [ "$mode" = program ] && program="${PROGRAM:?PROGRAM must name a program of results/study.py}"
     mkdir -p /tmp/raw && { [ -e /tmp/raw/apf.json ] || cp results/raw/apf.json /tmp/raw/; }  # the APF row is the repository's (no GPU time on it)
-    timeout 590 python3 results/study.py --programs "$program" --preset "${PRESET:-paper}" --seeds "${SEEDS:-5}" --budget-seconds "${BUDGET:-480}" \
+    timeout 590 python3 results/study.py --programs "$program" --preset "${PRESET:-paper}" --seeds "${SEEDS:-5}" --first-seed "${FIRST_SEED:-0}" --budget-seconds "${BUDGET:-480}" \
       --runs-dir /tmp/study --raw-dir /tmp/raw -- --protocol.checkpoint-seconds 600 > "$OUT/study.log" 2>&1
     echo "study exited with $? (124: cut off; the checkpoint of the call before stays in /tmp/study)"
     quiet "$OUT/study.log" 12
     tar czf "$OUT/raw.tgz" -C /tmp raw ;;  # then here: tar xzf raw.tgz -C /tmp, and copy /tmp/raw/<program> into results/raw/gpu_<program>
+    # (with FIRST_SEED=5, seeds 5-9: /tmp/raw/<program>_s5 into results/raw/gpu_<program>_s5)
 esac
 ls -la "$OUT"

@@ -14,6 +14,11 @@ makes the tables and figures.
 
 MADDPG uses no demonstrations, so the demonstration programs (``worse``, ``fewer``) do not train it
 again: its rows there are the ``main`` program's runs.
+
+More seeds later: ``--first-seed 5 --seeds 5`` trains seeds 5-9 of the named programs, in run and raw folders
+``<program>_s5`` of their own, so that a study can grow five seeds at a time in commands (or GPU sessions)
+that could not hold ten; each run's randomness comes from its seed alone, so these are the runs a ten-seed
+program would have trained, and ``results/build.py`` pools them with seeds 0-4 in its paper-protocol tables.
 """
 
 from __future__ import annotations
@@ -61,12 +66,19 @@ def state(run_dir: Path) -> str:
     return "not started"
 
 
-def command(name: str, run_dir: Path, seeds: int, seconds: float, extra: list[str], preset: str = "paper") -> list[str]:
+def folder(name: str, first_seed: int = 0) -> str:
+    """A program's run and raw folder name: the program's, with ``_s<first seed>`` where it starts past seed 0."""
+    return name if first_seed == 0 else f"{name}_s{first_seed}"
+
+
+def command(name: str, run_dir: Path, seeds: int, seconds: float, extra: list[str], preset: str = "paper",
+            first_seed: int = 0) -> list[str]:
     base = [sys.executable, "-m", "training.compare", "--run-dir", str(run_dir), "--stop-after-seconds", f"{seconds:.0f}"]
     if state(run_dir) == "started":
         return base + ["--resume"]
     schedule = SCHEDULE if "--preset" in extra else ["--preset", preset, *SCHEDULE]  # a preset after -- wins
-    return base + schedule + PROGRAMS[name] + ["--num-seeds", str(seeds)] + extra
+    seed = ["--seed", str(first_seed)] if first_seed else []
+    return base + schedule + PROGRAMS[name] + ["--num-seeds", str(seeds), *seed] + extra
 
 
 def copy_raw(name: str, run_dir: Path, raw_root: Path) -> None:
@@ -106,6 +118,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="the schedule of new programs: paper (the paper's protocol), cpu (the CPU default's) or smoke "
                          "(seconds, for trying the script)")
     ap.add_argument("--seeds", type=int, default=10, help="seeds per variant (the paper: 3)")
+    ap.add_argument("--first-seed", type=int, default=0,
+                    help="the first of those seeds (default 0); past 0, the programs' folders are <program>_s<N>, "
+                         "so that seeds 5-9 (--first-seed 5 --seeds 5) join seeds 0-4 instead of replacing them")
     ap.add_argument("--budget-seconds", type=float, default=540.0,
                     help="wall time this command may use: each program stops with a checkpoint before a chunk that "
                          "would end past it (judged by its last chunk); a compile at the start of a phase and the "
@@ -115,15 +130,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--list", action="store_true", help="print each program's state and command, run nothing")
     ap.add_argument("extra", nargs="*", help="flags after -- go to every new program (e.g. -- --preset smoke)")
     args = ap.parse_args(argv)
-    if args.seeds < 1 or args.budget_seconds <= 0:
-        ap.error("--seeds must be at least 1 and --budget-seconds positive.")
+    if args.seeds < 1 or args.budget_seconds <= 0 or args.first_seed < 0:
+        ap.error("--seeds must be at least 1, --first-seed at least 0 and --budget-seconds positive.")
     t0 = time.monotonic()
     if not args.list and not (args.raw_dir / "apf.json").exists():
         apf_row(args.raw_dir)
-    for name in args.programs:
+    for program in args.programs:
+        name = folder(program, args.first_seed)
         run_dir = args.runs_dir / name
         left = args.budget_seconds - (time.monotonic() - t0)
-        cmd = command(name, run_dir, args.seeds, left, args.extra, args.preset)
+        cmd = command(program, run_dir, args.seeds, left, args.extra, args.preset, args.first_seed)
         if args.list:
             done = state(run_dir) == "finished"
             print(f"{name}: finished ({run_dir / 'results.md'})" if done else f"{name}: {state(run_dir)}: {shlex.join(cmd)}")
@@ -141,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"[study] {name} exited with {rc}; stopping", file=sys.stderr)
             return rc
         if state(run_dir) != "finished":
-            print(f"[study] {name} stopped at its time limit; run this script again to continue it")
+            print(f"[study] {name} stopped at its time limit; run this script again, with the same arguments, to continue it")
             return 0
     return 0
 

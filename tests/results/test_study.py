@@ -56,6 +56,25 @@ def test_table2_and_ablations_split_main_and_run_only_when_named(tmp_path, capsy
     assert len(out) == 1 and out[0].startswith("table2: not started: ") and "--variants pwd maddpg svl marlwd" in out[0]
 
 
+def test_later_seeds_get_folders_of_their_own_and_start_at_their_first_seed(tmp_path, capsys):
+    run = tmp_path / "table2_s5"
+    cmd = study.command("table2", run, 5, 100, [], first_seed=5)
+    assert cmd[cmd.index("--seed") + 1] == "5" and cmd[cmd.index("--num-seeds") + 1] == "5"
+    assert "--seed" not in study.command("table2", run, 5, 100, [])  # seed 0: the runner's default
+    assert study.main(["--list", "--runs-dir", str(tmp_path), "--raw-dir", str(tmp_path / "raw"),
+                       "--programs", "table2", "worse", "--seeds", "5", "--first-seed", "5"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert [line.split(":")[0] for line in out] == ["table2_s5", "worse_s5"]
+    assert f"--run-dir {tmp_path / 'table2_s5'} " in out[0] and "--seed 5" in out[0]
+    (run / "results.md").parent.mkdir()
+    (run / "results.md").write_text("done")  # seeds 5-9 finished: seeds 0-4's folder is untouched
+    assert study.main(["--list", "--runs-dir", str(tmp_path), "--raw-dir", str(tmp_path / "raw"),
+                       "--programs", "table2", "--seeds", "5"]) == 0
+    assert capsys.readouterr().out.startswith("table2: not started: ")
+    with pytest.raises(SystemExit):
+        study.main(["--list", "--first-seed", "-1"])
+
+
 def test_a_preset_after_the_separator_replaces_the_schedules():
     cmd = study.command("fewer", Path("/nonexistent"), 2, 60, ["--preset", "smoke"])
     assert cmd.count("--preset") == 1 and cmd[cmd.index("--preset") + 1] == "smoke"
