@@ -157,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"[study] {name} exited with {rc}; stopping", file=sys.stderr)
             return rc
         if state(run_dir) != "finished":
-            print(f"[study] {name} stopped at its time limit; run this script again, with the same arguments, to continue it")
+            print(f"[study] {name} stopped at its time limit; run this script again (same arguments) to continue it")
             return 0
     return 0
 
