@@ -272,6 +272,9 @@ def test_the_paper_protocol_table_pools_the_programs_on_that_protocol_and_only_t
         # The GPU's minibatch order: a table of its own; with it and another change, in neither table.
         "gpu_table2": ({"preset": "paper", "learner": {"sample_first": True}},
                        [_eval_row("pwd", s, "final", 200000, v) for s, v in ((0, 0.95), (1, 0.97))]),
+        # Seeds 5.. of the same program, as `study.py --first-seed 5` writes them: pooled with seeds 0-4.
+        "gpu_table2_s5": ({"preset": "paper", "seed": 5, "learner": {"sample_first": True}},
+                          [_eval_row("pwd", 5, "final", 200000, 0.99)]),
         "gpu_worse": ({"preset": "paper", "learner": {"sample_first": True}, "protocol": {"demo_setting": "worse"}},
                       [_eval_row("pwd", 0, "final", 200000, 0.5)]),
     }
@@ -286,8 +289,8 @@ def test_the_paper_protocol_table_pools_the_programs_on_that_protocol_and_only_t
     assert "| MADDPG | 1 (0) | - | - | 0.880 | 0.858 | 0.876 |" in section
     assert section.count("| PwD-MARL |") == 1  # the other programs' rows (0.1 to 0.4) pooled nowhere
     assert "`paper_protocol.png`" in section and (tmp_path / "paper_protocol.png").stat().st_size > 1000
-    assert "pooled over the programs `gpu_table2`;" in gpu
-    assert "| PwD-MARL | 2 (0, 1) | - | - | 0.960 [0.950, 0.970] |" in gpu
+    assert "pooled over the programs `gpu_table2`, `gpu_table2_s5`;" in gpu
+    assert "| PwD-MARL | 3 (0, 1, 5) | - | - | 0.970 [0.950, 0.990] |" in gpu
     assert gpu.count("| PwD-MARL |") == 1 and "| MADDPG |" not in gpu
     assert "`paper_protocol_gpu.png`" in gpu and (tmp_path / "paper_protocol_gpu.png").stat().st_size > 1000
     # A config.json this mjflock cannot read: one sentence naming the file, not a traceback.
