@@ -88,7 +88,8 @@ def main():
     def update(carry, key):
         params, opt_state = carry
         idx = jax.random.randint(key, (args.batch,), 0, rows)
-        loss, grad = jax.value_and_grad(lambda p: losses.bc_loss(learner._act_scaled(p, obs[idx]), target[idx]))(params)
+        loss, grad = jax.value_and_grad(
+            lambda p: losses.bc_loss(learner._output_scaled(p, obs[idx], learner.form), target[idx]))(params)
         step, opt_state = jax.vmap(opt.update)(grad, opt_state, params)
         return (optax.apply_updates(params, step), opt_state), loss
 
@@ -99,7 +100,7 @@ def main():
         return state, loss[:, -min(1000, args.every):].mean(axis=1)
 
     def policy(params, raw_obs):
-        return action_from_force(learner._act_scaled(params, raw_obs * scale))
+        return action_from_force(learner._output_scaled(params, raw_obs * scale, learner.form))
 
     eval_key = jax.random.PRNGKey(99)
     fn, pp = apf_policy(env, preset("standard"))

@@ -170,8 +170,8 @@ def update_timer(env, cfg: LearnerConfig, steps: int, flagged: bool = False, mod
     @functools.partial(jax.jit, compiler_options=scheduling(mode))
     def run(nets, keep):
         def body(nets, i):
-            batch = learner.sample(buffer, None, jax.random.fold_in(k, i))
-            return learner.update(nets, *batch, w, keep if flagged else True)[0], None
+            batch = learner.gather(buffer, None, *learner.minibatch_bits(jax.random.fold_in(k, i), False), learner.form)
+            return learner.update(nets, *batch, w, learner.form, keep if flagged else True)[0], None
         return jax.lax.scan(body, nets, jnp.arange(steps))[0]
 
     return _ready(lambda: run(ts.nets, jnp.bool_(True)), steps)

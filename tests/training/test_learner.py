@@ -12,7 +12,7 @@ import pytest
 from training.core import buffer as rb
 from training.core import losses
 from training.core.hlo import NOT_KERNELS, computations, copies_with_dim, has_dim, instruction, main_loop_body
-from training.core.learner import Learner, LearnerConfig
+from training.core.learner import Form, Learner, LearnerConfig
 from training.variants import VARIANTS, stacked
 
 CAPACITY = 3_001  # a size no other array of the program has
@@ -53,7 +53,7 @@ def _same(a, b):
     return all(jnp.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True))
 
 
-@pytest.mark.parametrize("sample_first", [False, pytest.param(True, marks=pytest.mark.slow)])  # the GPU option: slow
+@pytest.mark.parametrize("sample_first", [False, True])  # the paper's order and the tuned preset's
 def test_sample_first_leaves_the_new_transition_out_of_its_own_update(env, sample_first):
     """Two runs alike but for their env states make different transitions in one iteration.
 
@@ -116,7 +116,8 @@ def _sampled(env, cfg, variant, rows_key, sample_key, rows=16, demos=False):
     made = jax.tree.map(lambda x: jax.random.uniform(jax.random.PRNGKey(rows_key), (rows,) + x.shape).astype(x.dtype),
                         learner.example)
     filled = rb.add(ts.buffer, made)
-    batch, bc = learner.sample(filled, filled if demos else None, jax.random.PRNGKey(sample_key))
+    bits = learner.minibatch_bits(jax.random.PRNGKey(sample_key), demos)
+    batch, bc = learner.gather(filled, filled if demos else None, *bits, learner.form)
     return learner, ts.nets, batch, bc
 
 
@@ -130,7 +131,7 @@ def test_the_l2_term_only_where_the_phase_has_one(env):
     @jax.jit
     def agent0(w):
         return learner._agent_losses(0, first(nets.actor), first(nets.critic), first(batch), None,
-                                     nets.target_actor, first(nets.target_critic), w)
+                                     nets.target_actor, first(nets.target_critic), w, learner.form)
 
     pre = Learner.weights(VARIANTS["pwd"], "pretrain")
     assert float(pre.l2) == 1.0 and Learner.weights(VARIANTS["pwd"], "online").l2 is None
@@ -155,12 +156,13 @@ def test_the_update_bootstraps_at_truncation_and_not_at_termination(env):
     def td(terminated, truncated):
         b = first(batch).replace(terminated=jnp.full(16, terminated), truncated=jnp.full(16, truncated))
         return learner._agent_losses(0, first(nets.actor), first(nets.critic), b, None, nets.target_actor,
-                                     first(nets.target_critic), w)[2][1]  # loss/td
+                                     first(nets.target_critic), w, learner.form)[2][1]  # loss/td
 
     # By hand: the TD loss of agent 0's critic against r + gamma * (1 - terminated) * Q'.
     b = first(batch)
-    q = learner._q(first(nets.critic), b.obs, b.action)
-    q_next = learner._q(first(nets.target_critic), b.next_obs, learner._act_scaled(nets.target_actor, b.next_obs))
+    f = learner.form
+    q = learner._q(first(nets.critic), b.obs, b.action, f)
+    q_next = learner._q(first(nets.target_critic), b.next_obs, learner._output_scaled(nets.target_actor, b.next_obs, f), f)
     for terminated, keep in ((False, 1.0), (True, 0.0)):
         want = float(jnp.mean((q - (b.reward[:, 0] + cfg.gamma * keep * q_next)) ** 2))
         for truncated in (False, True):
@@ -176,18 +178,20 @@ def test_marlwd_filters_its_demonstrations_and_pools_them_into_the_td_loss(env):
     first, w = _agent0, Learner.weights(VARIANTS["marlwd"], "online")
     assert (float(w.qfilter), float(w.demo), float(w.bc), w.l2) == (1.0, 1.0, 1.0, None)
     b, d, actor, critic = first(batch), first(bc), first(nets.actor), first(nets.critic)
+    f = learner.form
     _, _, met = jax.jit(learner._agent_losses, static_argnums=0)(0, actor, critic, b, d, nets.target_actor,
-                                                                 first(nets.target_critic), w)
+                                                                 first(nets.target_critic), w, f)
 
     def y(s):
-        q_next = learner._q(first(nets.target_critic), s.next_obs, learner._act_scaled(nets.target_actor, s.next_obs))
+        q_next = learner._q(first(nets.target_critic), s.next_obs, learner._output_scaled(nets.target_actor, s.next_obs, f),
+                            f)
         return s.reward[:, 0] + cfg.gamma * (1.0 - s.terminated) * q_next
 
-    se = jnp.sum((learner._q(critic, b.obs, b.action) - y(b)) ** 2)
-    se_demo = jnp.sum((learner._q(critic, d.obs, d.action) - y(d)) ** 2)
+    se = jnp.sum((learner._q(critic, b.obs, b.action, f) - y(b)) ** 2)
+    se_demo = jnp.sum((learner._q(critic, d.obs, d.action, f) - y(d)) ** 2)
     assert float(met[0]) == pytest.approx(float((se + se_demo) / (16 + 8)), rel=1e-5)  # loss/critic: 24 samples pooled
-    a_demo = learner.actor.apply(actor, d.obs[:, 0])
-    prefers = learner._q(critic, d.obs, d.action) > learner._q(critic, d.obs, d.action.at[:, 0].set(a_demo))
+    a_demo = learner._head(learner.actor.apply(actor, d.obs[:, 0]), f)
+    prefers = learner._q(critic, d.obs, d.action, f) > learner._q(critic, d.obs, d.action.at[:, 0].set(a_demo), f)
     assert 0 < int(prefers.sum()) < 8  # the filter keeps some demonstrations and drops others
     assert float(met[5]) == pytest.approx(float(prefers.mean()))  # loss/qfilter_kept
     want_bc = jnp.mean(prefers * jnp.sum((a_demo - d.action[:, 0]) ** 2, axis=-1))
@@ -195,10 +199,9 @@ def test_marlwd_filters_its_demonstrations_and_pools_them_into_the_td_loss(env):
 
 
 def test_exploration_noise_decays_linearly_in_episodes():
-    cfg = LearnerConfig(noise_start=0.3, noise_end=0.05)
-    learner = Learner.__new__(Learner)  # noise_std reads only the config
-    learner.cfg = cfg
-    assert [float(learner.noise_std(e, 1000)) for e in (0, 250, 1000, 5000)] == pytest.approx([0.3, 0.2375, 0.05, 0.05])
+    form = Form.of(LearnerConfig(noise_start=0.3, noise_end=0.05))
+    std = [float(Learner.noise_std(None, form, e, 1000)) for e in (0, 250, 1000, 5000)]  # reads only the form
+    assert std == pytest.approx([0.3, 0.2375, 0.05, 0.05])
 
 
 def test_with_action_is_a_slice_update_written_as_a_select(env):

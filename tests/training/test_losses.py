@@ -30,6 +30,11 @@ def test_pooled_td_loss_counts_each_demonstration_as_one_sample():
     assert float(losses.pooled_td_loss(q, y, q_d, y_d, 0.0)) == pytest.approx(5 / 3)
 
 
+def test_policy_loss_is_minus_the_mean_q():
+    # -(1 + 2 + 6) / 3 = -3: minimising it raises Q (a flipped sign would descend Q)
+    assert float(losses.policy_loss(jnp.array([1.0, 2.0, 6.0]))) == pytest.approx(-3.0)
+
+
 def test_l2_norm_is_the_norm_not_its_square():
     # sqrt(3^2 + 4^2 + 0^2) = 5
     assert float(losses.l2_norm({"w": jnp.array([3.0, 4.0]), "b": jnp.zeros(1)})) == pytest.approx(5.0)

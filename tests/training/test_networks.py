@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from mjflock.env import action_from_force, force_vector
-from training.core.networks import MLP, Actor, Critic, Dense
+from training.core.networks import MLP, Actor, Critic, Dense, cartesian_head, polar_head
 
 
 def test_action_from_force_inverts_force_vector():
@@ -28,8 +28,12 @@ def test_action_from_force_cuts_long_forces_and_is_continuous_across_west():
 def test_actor_forces_lie_in_the_unit_disk_and_keep_direction_gradients():
     actor = Actor((8, 8))
     params = actor.init(jax.random.PRNGKey(0), jnp.zeros((15,)))
+
+    def forces(p, x):
+        return cartesian_head(actor.apply(p, x))
+
     obs = 50.0 * jax.random.normal(jax.random.PRNGKey(2), (256, 15))
-    f = actor.apply(params, obs)
+    f = forces(params, obs)
     assert f.shape == (256, 2)
     assert float(jnp.linalg.norm(f, axis=-1).max()) <= 1.0 + 1e-6
     # The network's raw output y: kept inside the unit disk, shrunk to y / |y| outside it.
@@ -44,7 +48,7 @@ def test_actor_forces_lie_in_the_unit_disk_and_keep_direction_gradients():
     far = obs[outside]
 
     def angle(p):
-        g = actor.apply(p, far)
+        g = forces(p, far)
         return jnp.arctan2(g[:, 1], g[:, 0]).sum()
 
     def raw_angle(p):
@@ -57,14 +61,25 @@ def test_actor_forces_lie_in_the_unit_disk_and_keep_direction_gradients():
     for a, b in zip(jax.tree.leaves(grad), jax.tree.leaves(jax.grad(raw_angle)(params)), strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4)
     # There the length stays 1 whatever the weights: the gradient only turns the force.
-    radial = jax.grad(lambda p: jnp.linalg.norm(actor.apply(p, far), axis=-1).sum())(params)
+    radial = jax.grad(lambda p: jnp.linalg.norm(forces(p, far), axis=-1).sum())(params)
     assert max(float(jnp.abs(x).max()) for x in jax.tree.leaves(radial)) < 1e-3 * np.sqrt(norm2)
     # A small step up that gradient turns those forces by about step * |gradient| in all.
     step = 1e-4 / np.sqrt(norm2)
-    before = actor.apply(params, far)
-    after = actor.apply(jax.tree.map(lambda p, g: p + step * g, params, grad), far)
+    before = forces(params, far)
+    after = forces(jax.tree.map(lambda p, g: p + step * g, params, grad), far)
     turn = jnp.arctan2(before[:, 0] * after[:, 1] - before[:, 1] * after[:, 0], jnp.sum(before * after, axis=-1))
     assert float(turn.sum()) == pytest.approx(1e-4 * np.sqrt(norm2), rel=0.05)
+
+
+def test_the_polar_head_is_the_envs_action_through_a_tanh():
+    """The paper's head: the network's two numbers squashed into [-1, 1]^2, the env's (magnitude, angle / pi)."""
+    actor = Actor((8, 8))
+    params = actor.init(jax.random.PRNGKey(0), jnp.zeros((15,)))
+    obs = 50.0 * jax.random.normal(jax.random.PRNGKey(2), (256, 15))
+    raw = actor.apply(params, obs)
+    a = polar_head(raw)
+    np.testing.assert_allclose(a, np.tanh(np.asarray(raw)), rtol=1e-6, atol=1e-7)
+    assert float(jnp.abs(a).max()) <= 1.0 and float(jnp.abs(raw).max()) > 1.0  # squashed, not cut
 
 
 def test_dense_is_flax_dense_with_its_weight_gradient_in_the_kernels_order():

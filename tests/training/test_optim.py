@@ -83,8 +83,9 @@ def test_update_kept_or_dropped_by_a_traced_flag_adds_no_copies(env):
     def hlo(traced):
         def run(nets, keep):
             def body(nets, i):
-                batch = learner.sample(buffer, None, jax.random.fold_in(jax.random.PRNGKey(1), i))
-                return learner.update(nets, *batch, w, keep if traced else True)[0], None
+                bits = learner.minibatch_bits(jax.random.fold_in(jax.random.PRNGKey(1), i), False)
+                batch = learner.gather(buffer, None, *bits, learner.form)
+                return learner.update(nets, *batch, w, learner.form, keep if traced else True)[0], None
             return jax.lax.scan(body, nets, jnp.arange(4))[0]
         return jax.jit(run).lower(ts.nets, jnp.bool_(True)).compile().as_text()
 

@@ -64,12 +64,34 @@ def test_online_rows_stop_when_a_run_is_done_and_never_report_zero_for_no_episod
 
 
 def test_pretraining_changes_only_the_networks_it_should(program, uninterrupted):
-    # Methods without pretraining keep their initial networks until the online phase.
+    """After a pretraining chunk each run's actor and critic (and their targets) have moved exactly where its
+    switches give them a loss: SVL-MARL's critic is not pretrained, MADDPG and MARLwD do not pretrain at all."""
     _, run_dir = uninterrupted
     rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
     pre = {r["algo"]: r["pretrain_steps"] for r in rows if r.get("point") == "final"}
     for v, s in VARIANTS.items():
         assert pre[v] == (40 if s.pretrain > 0 else 0)
+    start = program.initial_state()
+    before = jax.tree.map(lambda x: np.asarray(x).copy(), start.nets)  # the chunk donates its input
+    after, _ = program.programs.pretrain(start, program._demos(), 20)
+    for r, run in enumerate(program.runs):
+        s = VARIANTS[run.variant]
+        actor_moves = s.pretrain > 0 and (s.pretrain_rl > 0 or s.pretrain_bc > 0)
+        critic_moves = s.pretrain > 0 and (s.pretrain_critic > 0 or s.pretrain_l2 > 0)
+        for name, moves in (("actor", actor_moves), ("target_actor", actor_moves), ("critic", critic_moves),
+                            ("target_critic", critic_moves)):
+            pairs = list(zip(jax.tree.leaves(getattr(before, name)), jax.tree.leaves(getattr(after.nets, name)),
+                             strict=True))
+            if moves:
+                assert not all(np.array_equal(a[r], np.asarray(b)[r]) for a, b in pairs), (run.label, name)
+            else:  # a target follows its unchanged network: (1 - tau) x + tau x is x up to rounding
+                exact = name in ("actor", "critic") or s.pretrain == 0
+                for a, b in pairs:
+                    if exact:
+                        np.testing.assert_array_equal(a[r], np.asarray(b)[r], err_msg=f"{run.label} {name}")
+                    else:
+                        np.testing.assert_allclose(a[r], np.asarray(b)[r], rtol=1e-5, atol=1e-6,
+                                                   err_msg=f"{run.label} {name}")
 
 
 def test_resume_at_every_chunk_equals_uninterrupted_run(program, uninterrupted, tmp_path, capsys):
@@ -236,9 +258,9 @@ def test_tensorboard_option_and_every_evaluation_on_the_same_episodes(program, u
     second = program.with_changes(run_dir=str(tmp_path / "tb"), tensorboard=True)
     keys = []
 
-    def evaluate(ts, key, num_episodes):
+    def evaluate(ts, key, num_episodes, total_episodes):
         keys.append(np.asarray(jax.random.key_data(key)))
-        return program.programs.evaluate(ts, key, num_episodes)
+        return program.programs.evaluate(ts, key, num_episodes, total_episodes)
 
     second.programs = second.programs._replace(evaluate=evaluate)
     second.run()
@@ -270,7 +292,7 @@ def test_corrupt_checkpoint_is_refused(tmp_path, monkeypatch):
     checkpoint.save(old, tree, {})
     monkeypatch.undo()
     with pytest.raises(checkpoint.CheckpointError,
-                       match="has format 1, this mjflock reads 4 .*agent diameters.*MARLwD.*one row.*train the run again"):
+                       match="format 1, this mjflock reads 5 .*agent diameters.*MARLwD.*one row.*its form.*train the run"):
         checkpoint.load(old, tree)
     path.write_bytes(path.read_bytes()[:100])
     with pytest.raises(checkpoint.CheckpointError, match="corrupt or truncated"):
@@ -286,7 +308,7 @@ def test_load_part_reads_one_subtree_also_from_formats_whose_actors_are_ours(tmp
     monkeypatch.undo()
     back = checkpoint.load_part(path, actor, "['nets']['actor']", oldest=checkpoint.ACTORS_SINCE)
     np.testing.assert_array_equal(back["w"], [0.0, 1.0, 2.0])
-    with pytest.raises(checkpoint.CheckpointError, match="has format 3, this mjflock reads 4 .*one row"):
+    with pytest.raises(checkpoint.CheckpointError, match="has format 3, this mjflock reads 5 .*one row.*its form"):
         checkpoint.load(path, tree)  # a whole run cannot resume from it
     with pytest.raises(checkpoint.CheckpointError, match="has no \\['nets'\\]\\['policy'\\]\\['w'\\]"):
         checkpoint.load_part(path, actor, "['nets']['policy']", oldest=checkpoint.ACTORS_SINCE)
@@ -295,7 +317,7 @@ def test_load_part_reads_one_subtree_also_from_formats_whose_actors_are_ours(tmp
     monkeypatch.setattr(checkpoint, "FORMAT", 1)  # actors that saw other input scaling
     checkpoint.save(path, tree, {})
     monkeypatch.undo()
-    with pytest.raises(checkpoint.CheckpointError, match="has format 1, this mjflock reads 2 to 4 .*agent diameters"):
+    with pytest.raises(checkpoint.CheckpointError, match="has format 1, this mjflock reads 2 to 5 .*agent diameters"):
         checkpoint.load_part(path, actor, "['nets']['actor']", oldest=checkpoint.ACTORS_SINCE)
 
 
@@ -367,28 +389,26 @@ def test_no_gpu_dot_merger_reaches_the_compiler_options():
         jax.jit(lambda x: x + 4, compiler_options={"xla_gpu_dot_merger_threshold_mbx": 0})(1)
 
 
-def test_the_gpu_defaults_are_the_fast_options_and_leave_a_cpu_run_as_the_paper_orders_it():
-    """Session 24 measured sample-first + CONCURRENT at half the iteration of XLA's defaults on an H100: they
-    are the GPU's defaults. On a CPU the run keeps Algorithm 1's store-first order; --no-gpu-sample-first
-    keeps it on a GPU too, and --learner.sample-first turns it on everywhere."""
+def test_presets_set_the_update_order_the_same_on_every_backend_and_paper_is_the_papers_form():
+    """The update order is a preset's value, recorded in config.json, whatever JAX's backend: 'tuned' draws the
+    minibatches first (the GPU's fast order), 'paper' and 'cpu' store first as Algorithm 1 does; 'paper' has the
+    paper's form (raw inputs, polar head, OU noise, noise-free evaluation), the others ours."""
     from training.core.cli import parse
-    from training.core.runner import compiler_options, for_backend
+    from training.core.runner import PAPER_FORM, compiler_options
 
-    cfg = parse(("pwd",), ["--preset", "paper"])
-    assert cfg.gpu_scheduling == "CONCURRENT" and cfg.gpu_sample_first and not cfg.learner.sample_first
-    opts = compiler_options(cfg.gpu_scheduling, cfg.gpu_dot_merger)
-    assert opts == {"xla_gpu_command_buffer_scheduling_mode": "CONCURRENT"}
-    assert for_backend(cfg, "gpu").learner.sample_first
-    assert not for_backend(cfg, "cpu").learner.sample_first
-    assert for_backend(cfg, "cpu") is cfg  # nothing else changes on a CPU
-    resumed = dataclasses.replace(cfg, resume=True, run_dir="runs/x")
-    assert for_backend(resumed, "gpu") is resumed  # a resumed run keeps the order its config.json records
-    gpu = for_backend(cfg, "gpu")
-    assert dataclasses.replace(gpu, learner=cfg.learner) == cfg  # only learner.sample_first changes on a GPU
-    paper_order = parse(("pwd",), ["--preset", "paper", "--no-gpu-sample-first"])
-    assert not for_backend(paper_order, "gpu").learner.sample_first
-    everywhere = parse(("pwd",), ["--preset", "paper", "--learner.sample-first"])
-    assert for_backend(everywhere, "cpu").learner.sample_first
+    paper, tuned, cpu = (parse(("pwd",), ["--preset", p]) for p in ("paper", "tuned", "cpu"))
+    assert (paper.learner.sample_first, tuned.learner.sample_first, cpu.learner.sample_first) == (False, True, False)
+    assert {k: getattr(paper.learner, k) for k in PAPER_FORM} == PAPER_FORM
+    assert (paper.learner.input_scaling, paper.learner.action_head, paper.learner.noise) == ("none", "polar", "ou")
+    for ours in (tuned, cpu):
+        assert (ours.learner.input_scaling, ours.learner.action_head, ours.learner.noise) == ("fixed", "cartesian",
+                                                                                              "gaussian")
+    assert dataclasses.replace(tuned, preset="paper", learner=dataclasses.replace(
+        tuned.learner, **PAPER_FORM)) == paper  # the two presets differ in their form alone
+    assert paper.gpu_scheduling == "CONCURRENT"
+    assert compiler_options(paper.gpu_scheduling, paper.gpu_dot_merger) == {
+        "xla_gpu_command_buffer_scheduling_mode": "CONCURRENT"}
+    assert parse(("pwd",), ["--preset", "paper", "--learner.sample-first"]).learner.sample_first
     assert parse(("pwd",), ["--preset", "paper", "--gpu-scheduling", "default"]).gpu_scheduling == "default"
 
 
@@ -414,7 +434,7 @@ def test_load_policy_and_replay_a_trained_run(program, uninterrupted, tmp_path):
     # The actor is the run's trained one: the whole checkpoint read back (checkpoint.load, as --resume reads it)
     # gives the same actions through the learner, and a fresh run's actors do not.
     saved, _, fresh = _checkpointed(program, run_dir)
-    r = program.runs.index(("pwd", 0))
+    r = [(run.label, run.seed) for run in program.runs].index(("pwd", 0))
     trained, untrained = (jax.tree.map(lambda x: x[r], ts.nets.actor) for ts in (saved, fresh))
     np.testing.assert_allclose(a, np.asarray(program.learner.act(trained, obs)), rtol=1e-6, atol=1e-6)
     assert not np.allclose(a, np.asarray(program.learner.act(untrained, obs)))

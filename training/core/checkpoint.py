@@ -14,12 +14,13 @@ from pathlib import Path
 import jax
 import numpy as np
 
-FORMAT = 4
+FORMAT = 5
 """Bumped whenever a saved state would mean something else to this code, or train on differently."""
 CHANGES = {
     2: "actors see the other agents' positions in agent diameters instead of half-maps (d0584e9)",
     3: "MARLwD's demonstration samples join the TD minibatch instead of a TD loss of their own weight",
     4: "the replay buffer keeps each transition as one row of numbers instead of an array per field",
+    5: "each run carries its form (input scaling, action head, exploration noise) and its noise process's state",
 }
 """What changed at each format: why an older checkpoint is refused."""
 
@@ -49,8 +50,9 @@ def save(path: str | os.PathLike, tree, meta: dict) -> None:
 
 
 ACTORS_SINCE = 2
-"""The oldest format whose trained actors act as this code's do: formats 3 and 4 changed how runs train
-and store their buffer, not what a saved actor means (:func:`load_part` reads actors back to it)."""
+"""The oldest format whose trained actors act as this code's do: formats 3 to 5 changed how runs train and
+store their state, not what a saved actor means (every actor before format 5 had the Cartesian head and the
+fixed input scaling that config.json files of that time imply; :func:`load_part` reads actors back to it)."""
 
 
 _BROKEN = (zipfile.BadZipFile, KeyError, ValueError, OSError, EOFError, json.JSONDecodeError)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -22,17 +22,38 @@ TRAJECTORY_FIELDS = ("obs", "action", "reward", "next_obs", "terminated", "trunc
 """Per-step arrays :func:`rollout_episodes` returns with ``trajectories=True``, shaped (E, T, ...)."""
 
 
+class Explorer(NamedTuple):
+    """A controller with randomness and a state of its own (exploration noise), for :func:`run_episodes`.
+
+    ``step(key, obs, carry) -> (action, carry)`` is called once per step with a key of that step's own;
+    ``carry`` starts as given (leading axis: the episodes).
+    """
+
+    key: jax.Array
+    carry: Any
+    step: Callable
+
+
 def _where_env(mask, a, b):
     return jnp.where(mask.reshape(mask.shape + (1,) * (a.ndim - mask.ndim)), a, b)
 
 
-def run_episodes(env, policy_fn, keys, params, policy_params, max_steps: int, trajectories: bool = False):
+def run_episodes(env, policy_fn, keys, params, policy_params, max_steps: int, trajectories: bool = False,
+                 explore: Explorer | None = None):
     """Pure, vmappable core of :func:`rollout_episodes`: one episode per key, frozen once it ends.
 
     ``policy_fn(policy_params, obs)`` if ``policy_params`` is not None, else ``policy_fn(obs)``;
+    ``explore``: an :class:`Explorer` that acts instead of ``policy_fn``.
     ``max_steps`` (a Python int) is the episode limit the scan runs for.
     """
-    act = (lambda o: policy_fn(policy_params, o)) if policy_params is not None else policy_fn
+    if explore is None:
+        def act(obs, carry, t):
+            return (policy_fn(policy_params, obs) if policy_params is not None else policy_fn(obs)), carry
+        carry0 = ()
+    else:
+        def act(obs, carry, t):
+            return explore.step(jax.random.fold_in(explore.key, t), obs, carry)
+        carry0 = explore.carry
     state = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
     num_envs = keys.shape[0]
     final = {
@@ -41,9 +62,10 @@ def run_episodes(env, policy_fn, keys, params, policy_params, max_steps: int, tr
         "length": jnp.zeros(num_envs, jnp.int32), "force": jnp.zeros(num_envs),
     }
 
-    def body(carry, _):
-        state, alive, final = carry
-        action = jnp.clip(act(state.obs), -1.0, 1.0)
+    def body(carry, t):
+        state, alive, final, policy_carry = carry
+        action, policy_carry = act(state.obs, policy_carry, t)
+        action = jnp.clip(action, -1.0, 1.0)
         new, out = env.step_batch(state, action, params)
         done = out.terminated | out.truncated
         ending = alive & done
@@ -60,9 +82,10 @@ def run_episodes(env, policy_fn, keys, params, policy_params, max_steps: int, tr
                     "terminated": out.terminated, "truncated": out.truncated, "valid": alive}
         # Episodes that ended stay frozen at their last state; their later steps are masked out.
         state = jax.tree.map(lambda a, b: _where_env(alive, a, b), new, state)
-        return (state, alive & ~done, final), step
+        return (state, alive & ~done, final, policy_carry), step
 
-    (_, _, final), steps = jax.lax.scan(body, (state, jnp.ones(num_envs, bool), final), None, length=max_steps)
+    (_, _, final, _), steps = jax.lax.scan(body, (state, jnp.ones(num_envs, bool), final, carry0),
+                                           jnp.arange(max_steps))
     if trajectories:
         final = dict(final, **{k: jnp.swapaxes(v, 0, 1) for k, v in steps.items()})
     return final
@@ -125,10 +148,10 @@ def summarize(episodes: dict[str, np.ndarray]) -> dict[str, float]:
 
 
 def rollout_metrics(env: mjflock.FlockEnv, policy_fn, key: jax.Array, num_episodes: int,
-                    params: mjflock.Params | None = None) -> dict[str, jax.Array]:
-    """:data:`METRICS` over ``num_episodes`` noise-free episodes, in pure JAX (vmappable over runs)."""
+                    params: mjflock.Params | None = None, explore: Explorer | None = None) -> dict[str, jax.Array]:
+    """:data:`METRICS` over ``num_episodes`` episodes of ``policy_fn`` (or ``explore``), in pure JAX (vmappable)."""
     params = env.default_params if params is None else params
     keys = jax.random.split(key, num_episodes)
-    f = run_episodes(env, policy_fn, keys, params, None, int(params.max_steps))
+    f = run_episodes(env, policy_fn, keys, params, None, int(params.max_steps), explore=explore)
     return {"success_rate": f["success"].mean(), "return": f["return"].mean(),
             "flock_distance": f["flock_distance"].mean(), "length": f["length"].mean(), "force": f["force"].mean()}

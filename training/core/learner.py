@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import Any
+from collections.abc import Callable
+from typing import Any, Literal
 
 import jax
 import jax.numpy as jnp
@@ -20,8 +21,8 @@ from flax import struct
 from mjflock.env import FlockEnv, Params, action_from_force, force_vector
 from training.core import buffer as rb
 from training.core import losses, optim
-from training.core.evaluate import rollout_metrics
-from training.core.networks import Actor, Critic, init_agents
+from training.core.evaluate import Explorer, rollout_metrics
+from training.core.networks import Actor, Critic, cartesian_head, init_agents, polar_head
 
 LOSS_METRICS = ("loss/critic", "loss/td", "loss/actor", "loss/pg", "loss/bc", "loss/qfilter_kept")
 """The losses an update reports, each the mean over agents, in the order of :meth:`Learner.update`'s vector."""
@@ -58,11 +59,33 @@ class LearnerConfig:
     """Updates per agent after each iteration (the paper: one per transition)."""
     learning_starts: int = 1_000
     """Transitions in the replay buffer before online updates begin."""
+    input_scaling: Literal["fixed", "none"] = "fixed"
+    """What the networks see. 'none': raw observations (the paper mentions no normalisation). 'fixed' (ours):
+    each group of the observation divided by the length it matters at (``Learner.__init__`` says which and
+    why). Buffers keep raw observations either way."""
+    action_head: Literal["cartesian", "polar"] = "cartesian"
+    """What the actor outputs and the critic takes. 'polar' (the paper: "the magnitude and angle of the
+    force"): the env's action itself, (magnitude, angle / pi) in [-1, 1]^2 through a tanh, as DDPG bounds its
+    actions; BC compares such actions. 'cartesian' (ours): a force on the unit disk, which the env's action
+    is made from (``networks.cartesian_head`` says why); the critic and BC see forces."""
+    noise: Literal["gaussian", "ou"] = "gaussian"
+    """Exploration noise, added to the actor's output (a polar action or a force, by ``action_head``).
+    'gaussian' (ours): independent, std ``noise_start`` decaying linearly to ``noise_end`` over the episodes
+    (equal values: a constant std). 'ou': an Ornstein-Uhlenbeck process per env and agent, restarted at
+    every episode (Algorithm 1 "initialize[s] a random process N" per episode, DDPG's and MADDPG's wording;
+    DDPG's process has theta 0.15, sigma 0.2)."""
     noise_start: float = 0.3
-    """Std of the Gaussian exploration noise on each force component, in units of the largest force, at
-    the first episode (the paper does not give its process)."""
+    """'gaussian': std of each component at the first episode, in units of the actor's output (the largest
+    force, or the action's range)."""
     noise_end: float = 0.05
-    """Std after the last training episode, decayed linearly in episodes."""
+    """'gaussian': std after the last training episode, decayed linearly in episodes."""
+    ou_theta: float = 0.15
+    """'ou': the pull towards zero per step, x <- x - theta x + sigma eps (DDPG's 0.15)."""
+    ou_sigma: float = 0.2
+    """'ou': the scale of each step's Gaussian increment (DDPG's 0.2)."""
+    eval_noise: Literal["none", "exploring"] = "none"
+    """Evaluation episodes: 'none' (ours) plays the actor as it is; 'exploring' adds the training noise as
+    it is at that point of the schedule (the paper does not say which it did)."""
     alpha_critic: float = 2e-5
     """Weight of ||theta_Q||_2 in the pretraining critic loss."""
     alpha_actor: float = 2.5
@@ -74,8 +97,8 @@ class LearnerConfig:
     are stored; they join the minibatches from the next iteration on. The paper's Algorithm 1 stores
     first (off), so a transition can be in the minibatch of its own iteration's update (chance about
     32/size per agent). On, the update needs nothing of the env step, and a GPU can run the two side
-    by side (``benchmarks/iteration_latency.py``). On a GPU the runner turns it on unless
-    ``--no-gpu-sample-first`` (``RunConfig.gpu_sample_first``)."""
+    by side (``benchmarks/iteration_latency.py``). A preset's value, the same on every backend: on in
+    'tuned', off in 'paper' and 'cpu'."""
     demo_batch: int = 8
     """Demonstration samples added to every online update when ``Switches.online_demo`` is on (MARLwD)."""
     demo_td: bool = True
@@ -105,7 +128,12 @@ class LearnerConfig:
             (self.num_envs >= 1, "num_envs must be at least 1"),
             (self.updates_per_iteration >= 0, "updates_per_iteration must be >= 0"),
             (self.learning_starts >= 0, "learning_starts must be >= 0"),
+            (self.input_scaling in ("fixed", "none"), "input_scaling must be 'fixed' or 'none'"),
+            (self.action_head in ("cartesian", "polar"), "action_head must be 'cartesian' or 'polar'"),
+            (self.noise in ("gaussian", "ou"), "noise must be 'gaussian' or 'ou'"),
             (self.noise_start >= 0 and self.noise_end >= 0, "noise_start and noise_end must be >= 0"),
+            (0 <= self.ou_theta <= 1 and self.ou_sigma >= 0, "ou_theta must lie in [0, 1] and ou_sigma be >= 0"),
+            (self.eval_noise in ("none", "exploring"), "eval_noise must be 'none' or 'exploring'"),
             (self.alpha_critic >= 0 and self.alpha_actor >= 0, "alpha_critic and alpha_actor must be >= 0"),
             (self.beta_form in ("paper", "td3bc"), "beta_form must be 'paper' or 'td3bc'"),
             (self.demo_batch >= 1, "demo_batch must be at least 1"),
@@ -133,6 +161,44 @@ class Switches:
     """Weight of beta * BC in the actor's pretraining loss."""
     online_demo: float = 0.0
     """1: every online update also learns from demonstrations with a Q-filtered BC term (MARLwD)."""
+
+
+FORM_FIELDS = ("input_scaling", "action_head", "noise", "noise_start", "noise_end", "ou_theta", "ou_sigma",
+               "eval_noise", "learning_starts")
+"""The :class:`LearnerConfig` fields a run carries as traced numbers (:class:`Form`): runs that differ in them
+train side by side in one program (``RunConfig.sweep``)."""
+
+
+@struct.dataclass
+class Form:
+    """A run's choices where the paper is silent or where we chose otherwise, as traced numbers.
+
+    Made from a :class:`LearnerConfig` by :meth:`of`; like :class:`Switches`, they batch like seeds, so a
+    program can train, say, MADDPG with and without input scaling side by side.
+    """
+
+    scaled: Any
+    """1: ``input_scaling`` 'fixed'; 0: raw inputs."""
+    polar: Any
+    """1: ``action_head`` 'polar'; 0: Cartesian forces."""
+    ou: Any
+    """1: ``noise`` 'ou'; 0: Gaussian."""
+    noise_start: Any
+    noise_delta: Any
+    """``noise_end - noise_start``, computed in double precision before it is traced."""
+    ou_theta: Any
+    ou_sigma: Any
+    eval_noise: Any
+    """1: ``eval_noise`` 'exploring'."""
+    learning_starts: Any
+
+    @classmethod
+    def of(cls, cfg: LearnerConfig) -> Form:
+        """The form of ``cfg``, as Python numbers (``jax.tree.map(jnp.stack, ...)`` batches several)."""
+        return cls(scaled=float(cfg.input_scaling == "fixed"), polar=float(cfg.action_head == "polar"),
+                   ou=float(cfg.noise == "ou"), noise_start=cfg.noise_start, noise_delta=cfg.noise_end - cfg.noise_start,
+                   ou_theta=cfg.ou_theta, ou_sigma=cfg.ou_sigma, eval_noise=float(cfg.eval_noise == "exploring"),
+                   learning_starts=int(cfg.learning_starts))
 
 
 @struct.dataclass
@@ -168,18 +234,35 @@ class TrainState:
     nets: Nets
     buffer: rb.BufferState
     env_state: Any
+    explore: jax.Array
+    """The Ornstein-Uhlenbeck noise of every env's agents (num_envs, n, 2), zero at each episode's start."""
     key: jax.Array
     switches: Switches
+    form: Form
     pretrain_steps: jax.Array
     iterations: jax.Array
     episodes: jax.Array
     env_steps: jax.Array
 
 
+def is_static(flag) -> bool:
+    """Whether a :class:`Form` value is a Python number (one form for the whole program) rather than traced."""
+    return isinstance(flag, int | float | bool)
+
+
+def pick(flag, if_on: Callable[[], Any], if_off: Callable[[], Any]):
+    """``if_on()`` where ``flag`` > 0, else ``if_off()``: a select when ``flag`` is traced; only the side that
+    applies when it is a Python number, so that a program of one form is the program it was before forms
+    were traced (the same kernels, the same rounding)."""
+    if is_static(flag):
+        return if_on() if flag > 0 else if_off()
+    return jnp.where(flag > 0, if_on(), if_off())
+
+
 class Learner:
     """Pure functions of one run. Build once per (env, config); ``jax.vmap`` them over runs."""
 
-    def __init__(self, env: FlockEnv, config: LearnerConfig, params: Params | None = None):
+    def __init__(self, env: FlockEnv, config: LearnerConfig, params: Params | None = None, traced_form: bool = False):
         self.env = env
         self.cfg = config.validate()
         self.params = env.default_params if params is None else params
@@ -188,10 +271,16 @@ class Learner:
         self.critic = Critic(tuple(config.hidden))
         self.opt = optim.init(config.lr)  # the state's maker; optim.step makes the steps
         self.beta_form = 1 if config.beta_form == "td3bc" else 0
+        self.form = Form.of(config)
+        """The :class:`Form` of ``config``, as Python numbers."""
+        self.traced_form = traced_form
+        """Whether the chunks read each run's form from its state (``TrainState.form``, so that runs of several
+        forms train in one program: ``RunConfig.sweep``) or take ``form`` for every run (a program of one form,
+        compiled as it was before forms existed)."""
         o, n = env.obs_size, env.num_agents
-        # Fixed input scaling (ours; the paper is silent), each group by the length it matters at: the
-        # target's relative position by half the map, the rangefinders by their range, velocities by
-        # the speed cap, and, for the actors, the other agents' relative positions by one agent
+        # Fixed input scaling (``input_scaling='fixed'``, ours; the paper is silent), each group by the length
+        # it matters at: the target's relative position by half the map, the rangefinders by their range,
+        # velocities by the speed cap, and, for the actors, the other agents' relative positions by one agent
         # diameter (contact is at 1 in these units, the APF's separation at about 4). Scaled by half
         # the map, as the target is, those gaps reached the actor as inputs of about 0.02, and cloning
         # the APF collided agent with agent in about 40% of episodes (the APF: 2%): PwD's pretraining
@@ -212,22 +301,45 @@ class Learner:
         )
 
     # ---------------------------------------------------------------- networks
-    def force(self, actor_params, obs):
-        """Deterministic joint forces (..., n, 2) from raw joint observations (..., n, obs)."""
-        return self._act_scaled(actor_params, obs * self.obs_scale)
+    # The actor's output ``u`` is what its head makes of the network: a force on the unit disk ('cartesian')
+    # or the env's polar action ('polar'). Noise is added to ``u``, BC compares ``u``s, the critic takes them.
+    # Each choice is a select on the run's traced Form: both sides are computed, one is kept (cheap at two
+    # numbers per agent), so runs of either kind batch in one program.
+    def scale(self, obs, form: Form):
+        """Raw joint observations (..., n, obs) as the actors see them (``input_scaling``)."""
+        return pick(form.scaled, lambda: obs * self.obs_scale, lambda: obs)
 
-    def act(self, actor_params, obs):
-        """Deterministic joint action (..., n, 2) from raw joint observations (..., n, obs)."""
-        return action_from_force(self.force(actor_params, obs))
+    def output(self, actor_params, obs, form: Form):
+        """The actors' outputs ``u`` (..., n, 2) from raw joint observations (..., n, obs)."""
+        return self._output_scaled(actor_params, self.scale(obs, form), form)
 
-    def _act_scaled(self, actor_params, obs):
-        """Joint forces (..., n, 2) from scaled joint observations: what the losses and critics use."""
-        a = jax.vmap(self.actor.apply)(actor_params, jnp.moveaxis(obs, -2, 0))
-        return jnp.moveaxis(a, 0, -2)
+    def act(self, actor_params, obs, form: Form | None = None):
+        """Deterministic joint action (..., n, 2) from raw joint observations (..., n, obs); ``form``: the config's."""
+        form = self.form if form is None else form
+        return self.action_of(self.output(actor_params, obs, form), form)
 
-    def _q(self, critic_params, obs, action):
+    def _output_scaled(self, actor_params, obs, form: Form):
+        """Joint outputs ``u`` (..., n, 2) from scaled joint observations: what the losses and critics use."""
+        y = jax.vmap(self.actor.apply)(actor_params, jnp.moveaxis(obs, -2, 0))
+        return self._head(jnp.moveaxis(y, 0, -2), form)
+
+    @staticmethod
+    def _head(y, form: Form):
+        return pick(form.polar, lambda: polar_head(y), lambda: cartesian_head(y))
+
+    @staticmethod
+    def action_of(u, form: Form):
+        """The env's action from actor outputs ``u`` (noise added or not): clipped, or the action of a force."""
+        return pick(form.polar, lambda: jnp.clip(u, -1.0, 1.0), lambda: action_from_force(u))
+
+    @staticmethod
+    def output_of(action, form: Form):
+        """What an env action is in the actors' output space: itself ('polar'), or the force it means."""
+        return pick(form.polar, lambda: action, lambda: force_vector(action))
+
+    def _q(self, critic_params, obs, u, form: Form):
         """Q_i from actor-scaled joint observations (the critic rescales the other agents' positions)."""
-        return self.critic.apply(critic_params, obs * self.critic_ratio, action)
+        return self.critic.apply(critic_params, pick(form.scaled, lambda: obs * self.critic_ratio, lambda: obs), u)
 
     def _with_action(self, action, i, a_i):
         """``action`` (M, n, 2) with agent i's replaced by ``a_i`` (M, 2): ``action.at[:, i].set(a_i)`` as a select.
@@ -237,17 +349,40 @@ class Learner:
         """
         return jnp.where((jnp.arange(self.n) == i)[:, None], a_i[:, None], action)
 
-    def _scaled(self, batch: rb.Transition) -> rb.Transition:
-        """A sampled batch as the networks see it: scaled observations, actions as forces."""
-        return batch.replace(obs=batch.obs * self.obs_scale, next_obs=batch.next_obs * self.obs_scale,
-                             action=force_vector(batch.action))
+    def _scaled(self, batch: rb.Transition, form: Form) -> rb.Transition:
+        """A sampled batch as the networks see it: scaled observations, actions in the actors' output space."""
+        return batch.replace(obs=self.scale(batch.obs, form), next_obs=self.scale(batch.next_obs, form),
+                             action=self.output_of(batch.action, form))
 
-    def policy_fn(self, actor_params):
-        return lambda obs: self.act(actor_params, obs)
+    def form_of(self, ts: TrainState) -> Form:
+        """The form the chunks train ``ts`` with: its own if forms are traced, else the config's."""
+        return ts.form if self.traced_form else self.form
+
+    def policy_fn(self, actor_params, form: Form | None = None):
+        """``obs -> action``: the noise-free actors (``form``: the config's unless given)."""
+        return lambda obs: self.act(actor_params, obs, form)
+
+    # ---------------------------------------------------------------- exploration
+    def noise_std(self, form: Form, episodes, total_episodes):
+        """The Gaussian noise's std after ``episodes`` of ``total_episodes``: linear from noise_start to noise_end."""
+        frac = jnp.clip(episodes / jnp.maximum(total_episodes, 1), 0.0, 1.0)
+        return form.noise_start + frac * form.noise_delta
+
+    @staticmethod
+    def perturbation(form: Form, eps, ou_state, std):
+        """This step's noise on the actors' outputs and the OU process's new state, from Gaussian draws ``eps``.
+
+        ``ou_state`` is the process before the step (zero at an episode's start); its new state is returned
+        whatever the form, so a run's state has one shape.
+        """
+        if is_static(form.ou) and not form.ou:  # the process is not needed, and its state stays as it is
+            return std * eps, ou_state
+        ou_next = (1.0 - form.ou_theta) * ou_state + form.ou_sigma * eps
+        return pick(form.ou, lambda: ou_next, lambda: std * eps), ou_next
 
     # ---------------------------------------------------------------- state
-    def init(self, key: jax.Array, switches: Switches) -> TrainState:
-        """A fresh run: random networks, empty buffer, ``num_envs`` first states."""
+    def init(self, key: jax.Array, switches: Switches, form: Form | None = None) -> TrainState:
+        """A fresh run: random networks, empty buffer, ``num_envs`` first states (``form``: the config's)."""
         k_actor, k_critic, k_env, key = jax.random.split(key, 4)
         n, o = self.n, self.env.obs_size
         actor = init_agents(self.actor, k_actor, n, jnp.zeros((o,)))
@@ -259,13 +394,14 @@ class Learner:
             nets=nets,
             buffer=rb.init(self.example, self.cfg.buffer_size),
             env_state=self.env.reset_batch(k_env, self.cfg.num_envs, self.params),
-            key=key, switches=switches,
+            explore=jnp.zeros((self.cfg.num_envs, n, 2)),
+            key=key, switches=switches, form=self.form if form is None else form,
             pretrain_steps=jnp.int32(0), iterations=jnp.int32(0),
             episodes=jnp.int32(0), env_steps=jnp.int32(0),
         )
 
     # ---------------------------------------------------------------- update
-    def _agent_losses(self, i, actor_i, critic_i, batch, bc_batch, target_actor, target_critic_i, w):
+    def _agent_losses(self, i, actor_i, critic_i, batch, bc_batch, target_actor, target_critic_i, w, form):
         """Actor and critic losses of agent i on its own minibatch (batch leaves: (M, n, ...)).
 
         ``bc_batch`` is None when the BC term clones ``batch`` itself (pretraining); otherwise it is a
@@ -273,39 +409,45 @@ class Learner:
         """
         c = self.cfg
 
+        def q(p, obs, u):
+            return self._q(p, obs, u, form)
+
         def target(b):
-            q_next = self._q(target_critic_i, b.next_obs, self._act_scaled(target_actor, b.next_obs))
+            q_next = q(target_critic_i, b.next_obs, self._output_scaled(target_actor, b.next_obs, form))
             return losses.td_target(b.reward[:, i], b.terminated, q_next, c.gamma)
 
         y = target(batch)
         bc_y = None if bc_batch is None else target(bc_batch)
 
         def critic_loss(p):
-            q = self._q(p, batch.obs, batch.action)
-            td = losses.critic_td_loss(q, y)
+            qv = q(p, batch.obs, batch.action)
+            td = losses.critic_td_loss(qv, y)
             if bc_batch is not None:  # the demonstrations join the minibatch (losses.pooled_td_loss)
-                td_loss = losses.pooled_td_loss(q, y, self._q(p, bc_batch.obs, bc_batch.action), bc_y, w.demo)
+                td_loss = losses.pooled_td_loss(qv, y, q(p, bc_batch.obs, bc_batch.action), bc_y, w.demo)
             else:
                 td_loss = td
             if w.l2 is None:
                 return w.critic * td_loss, td
             return w.critic * td_loss + w.l2 * c.alpha_critic * losses.l2_norm(p), td
 
+        def actor_i_out(p, obs):
+            return self._head(self.actor.apply(p, obs), form)
+
         def actor_loss(p):
-            a_i = self.actor.apply(p, batch.obs[:, i])
-            q_pi = self._q(critic_i, batch.obs, self._with_action(batch.action, i, a_i))
+            a_i = actor_i_out(p, batch.obs[:, i])
+            q_pi = q(critic_i, batch.obs, self._with_action(batch.action, i, a_i))
             w_rl, w_bc = losses.bc_scale(q_pi, c.alpha_actor, self.beta_form)
             if bc_batch is None:
                 bc_a, keep = a_i, jnp.ones_like(q_pi)
                 bc_target = batch.action[:, i]
             else:
-                bc_a = self.actor.apply(p, bc_batch.obs[:, i])
-                q_demo = self._q(critic_i, bc_batch.obs, bc_batch.action)
-                q_bc_pi = self._q(critic_i, bc_batch.obs, self._with_action(bc_batch.action, i, bc_a))
+                bc_a = actor_i_out(p, bc_batch.obs[:, i])
+                q_demo = q(critic_i, bc_batch.obs, bc_batch.action)
+                q_bc_pi = q(critic_i, bc_batch.obs, self._with_action(bc_batch.action, i, bc_a))
                 keep = jnp.where(w.qfilter > 0, losses.q_filter(q_demo, q_bc_pi), 1.0)
                 bc_target = bc_batch.action[:, i]
-            # Distance between forces (ours): the actor outputs forces and batches hold them (the
-            # env's polar actions wrap at +-pi, where two actions that push the same way lie 2 apart).
+            # BC compares outputs: forces for the Cartesian head (the env's polar actions wrap at +-pi, where
+            # two actions that push the same way lie 2 apart), the actions themselves for the paper's.
             bc = losses.bc_loss(bc_a, bc_target, keep)
             pg = losses.policy_loss(q_pi)
             return w.rl * w_rl * pg + w.bc * w_bc * bc, (pg, bc, jnp.mean(keep))
@@ -314,19 +456,16 @@ class Learner:
         (la, (pg, bc, kept)), ga = jax.value_and_grad(actor_loss, has_aux=True)(actor_i)
         return ga, gc, jnp.stack([lc, td, la, pg, bc, kept])  # in the order of LOSS_METRICS
 
-    def sample(self, source: rb.BufferState, bc_source: rb.BufferState | None, key, size: int | None = None):
-        """Every agent's own minibatch (leaves (n, size or M, ...)), scaled; and a demonstration one if ``bc_source``."""
-        return self.gather(source, bc_source, *self.minibatch_bits(key, bc_source is not None, size))
-
     def minibatch_bits(self, key, demos: bool, size: int | None = None, lead: tuple[int, ...] = ()):
-        """The random bits of :meth:`sample`'s minibatches (and of a demonstration one if ``demos``), for :meth:`gather`."""
+        """The random bits of every agent's minibatch (and of a demonstration one if ``demos``), for :meth:`gather`."""
         k_b, k_d = jax.random.split(key)
         bits = jax.random.bits(k_b, lead + (self.n, size or self.cfg.batch_size), jnp.uint32)
         return bits, jax.random.bits(k_d, lead + (self.n, self.cfg.demo_batch), jnp.uint32) if demos else None
 
-    def gather(self, source: rb.BufferState, bc_source: rb.BufferState | None, bits, demo_bits,
+    def gather(self, source: rb.BufferState, bc_source: rb.BufferState | None, bits, demo_bits, form: Form,
                appended: rb.Transition | None = None):
-        """:meth:`sample`'s minibatches from bits drawn beforehand (:meth:`minibatch_bits`): uniform over the rows.
+        """Every agent's own minibatch (leaves (n, M, ...)) from bits drawn beforehand (:meth:`minibatch_bits`),
+        uniform over the rows and as the networks see it; and a demonstration one if ``bc_source``.
 
         ``appended``: transitions to sample as if already added to ``source`` (:func:`buffer.gather_appended`).
         """
@@ -334,26 +473,27 @@ class Learner:
             rows = rb.gather(source, rb.indices(bits, source.size))
         else:
             rows = rb.gather_appended(source, appended, rb.indices(bits, rb.appended_size(source, appended)))
-        batch = self._scaled(rows)
+        batch = self._scaled(rows, form)
         if bc_source is None:
             return batch, None
-        return batch, self._scaled(rb.gather(bc_source, rb.indices(demo_bits, bc_source.size)))
+        return batch, self._scaled(rb.gather(bc_source, rb.indices(demo_bits, bc_source.size)), form)
 
-    def update(self, nets: Nets, batch: rb.Transition, bc_batch: rb.Transition | None, w: Weights, keep=True,
-               actor_keep=None):
+    def update(self, nets: Nets, batch: rb.Transition, bc_batch: rb.Transition | None, w: Weights, form: Form,
+               keep=True, actor_keep=None):
         """One update of every agent's actor and critic, each on its own minibatch, then soft targets.
 
         Returns the new networks and the agents' mean losses, one vector in the order of ``LOSS_METRICS``
         (:func:`loss_metrics` names them).
 
         ``bc_batch`` None: the BC term clones the minibatch itself (pretraining). Otherwise it is a
-        demonstration minibatch (MARLwD's online phase). Batches come from :meth:`sample`.
+        demonstration minibatch (MARLwD's online phase). Batches come from :meth:`gather`.
         ``keep`` (a traced bool): where false, the networks come back unchanged (``optim`` says why the
         step selects its own results rather than this method selecting between old and new networks).
         ``actor_keep`` (None: ``keep``): the same for the actor and its target alone (``critic_warmup``).
         """
-        ga, gc, per_agent = jax.vmap(self._agent_losses, in_axes=(0, 0, 0, 0, 0, None, 0, None))(
-            jnp.arange(self.n), nets.actor, nets.critic, batch, bc_batch, nets.target_actor, nets.target_critic, w)
+        ga, gc, per_agent = jax.vmap(self._agent_losses, in_axes=(0, 0, 0, 0, 0, None, 0, None, None))(
+            jnp.arange(self.n), nets.actor, nets.critic, batch, bc_batch, nets.target_actor, nets.target_critic, w,
+            form)
         keep = jnp.asarray(keep, bool)
         actor_keep = keep if actor_keep is None else jnp.asarray(actor_keep, bool)
         step = jax.vmap(functools.partial(optim.step, lr=self.cfg.lr), in_axes=(0, 0, 0, None))
@@ -381,7 +521,7 @@ class Learner:
 
     def pretrain_chunk(self, ts: TrainState, demos: rb.BufferState, steps: int):
         """``steps`` pretraining updates on the demonstrations (Algorithm 1, first loop)."""
-        s = ts.switches
+        s, form = ts.switches, self.form_of(ts)
         w = self.weights(s, "pretrain")
 
         on = s.pretrain > 0
@@ -392,7 +532,7 @@ class Learner:
 
         def body(carry, b):
             nets, total = carry
-            nets, losses_ = self.update(nets, *self.gather(demos, None, b, None), w, on)
+            nets, losses_ = self.update(nets, *self.gather(demos, None, b, None, form), w, form, on)
             return (nets, total + losses_), None
 
         (nets, total), _ = jax.lax.scan(body, (ts.nets, jnp.zeros(len(LOSS_METRICS))), bits)
@@ -410,11 +550,7 @@ class Learner:
         return ts.replace(nets=nets.replace(actor_opt=jax.tree.map(jnp.zeros_like, nets.actor_opt),
                                             critic_opt=jax.tree.map(jnp.zeros_like, nets.critic_opt)))
 
-    def noise_std(self, episodes, total_episodes):
-        frac = jnp.clip(episodes / jnp.maximum(total_episodes, 1), 0.0, 1.0)
-        return self.cfg.noise_start + frac * (self.cfg.noise_end - self.cfg.noise_start)
-
-    def _updates(self, nets: Nets, batches, w: Weights, learn, pretrain_steps):
+    def _updates(self, nets: Nets, batches, w: Weights, form: Form, learn, pretrain_steps):
         """One update per minibatch of ``batches`` (leading axis: ``updates_per_iteration``), kept only where ``learn``.
 
         A run that does not learn yet computes its updates and drops them (a select, not a branch: on a
@@ -427,7 +563,7 @@ class Learner:
         def one(nets, b):
             # Static: without a warm-up the actors learn where the critics do, and the program is the one it was.
             actor_keep = None if warmup == 0 else learn & (nets.updates - pretrain_steps >= warmup)
-            return self.update(nets, *b, w, learn, actor_keep)
+            return self.update(nets, *b, w, form, learn, actor_keep)
 
         if k == 0:  # ``batches`` holds one unused minibatch
             return nets, jnp.zeros(len(LOSS_METRICS))
@@ -446,7 +582,7 @@ class Learner:
         and makes ``updates_per_iteration`` updates per agent.
         """
         w = self.weights(ts.switches, "online", self.cfg.demo_td)
-        env, cfg = self.env, self.cfg
+        env, cfg, form = self.env, self.cfg, self.form_of(ts)
         # The chunk's randomness that needs nothing from the loop is drawn up front, in one batched call:
         # the exploration noise, the minibatches' random bits (their rows follow from the buffer's size
         # in the loop), and the layouts and first states (rangefinder readings, observation) of the
@@ -474,13 +610,15 @@ class Learner:
             noise, fresh, bits = x
             active = ts.episodes < total_episodes
             obs = ts.env_state.obs
-            std = self.noise_std(ts.episodes, total_episodes)
-            # Gaussian exploration noise on the force, then back onto the unit disk and into the env's action.
-            # The barrier keeps XLA from fusing this forward pass into the actor's Adam step, a kernel that
-            # reads the same weights: fused, the env step waited for the whole update even with
-            # ``sample_first`` (H100 target: longest chain 39 kernels with the fusion, 31 without;
-            # benchmarks/gpu_kernels.md). It computes nothing and leaves the numbers as they were.
-            action = action_from_force(self.force(jax.lax.optimization_barrier(ts.nets.actor), obs) + std * noise)
+            perturb, ou_state = self.perturbation(form, noise, ts.explore, self.noise_std(form, ts.episodes,
+                                                                                          total_episodes))
+            # The noise goes onto the actors' outputs, then back into the env's action range. The barrier keeps
+            # XLA from fusing this forward pass into the actor's Adam step, a kernel that reads the same
+            # weights: fused, the env step waited for the whole update even with ``sample_first`` (H100
+            # target: longest chain 39 kernels with the fusion, 31 without; benchmarks/gpu_kernels.md). It
+            # computes nothing and leaves the numbers as they were.
+            u = self.output(jax.lax.optimization_barrier(ts.nets.actor), obs, form)
+            action = self.action_of(u + perturb, form)
             env_state, out = step(fresh, ts.env_state, action, self.params)
             tr = rb.Transition(obs, action, out.reward, out.info["final_obs"], out.terminated, out.truncated)
             done = out.terminated | out.truncated
@@ -491,14 +629,16 @@ class Learner:
             # iteration at 300,000 rows); without the order, XLA copies it to be safe.
             # ``benchmarks/train_throughput.py`` and tests/training/test_learner.py count such copies.
             # With ``sample_first`` the minibatches come from the buffer without ``tr``, which waits for them alike.
-            batches = self.gather(ts.buffer, demos, *bits, None if cfg.sample_first else tr)
+            batches = self.gather(ts.buffer, demos, *bits, form, None if cfg.sample_first else tr)
             buffer = rb.add(ts.buffer, rb.written_after(tr, batches))
             # Only the networks are frozen once a run has its episodes: masking the buffer would copy it.
             sampled = ts.buffer if cfg.sample_first else buffer
-            learn = active & (sampled.size >= jnp.maximum(cfg.learning_starts, cfg.batch_size))
-            nets, met = self._updates(ts.nets, batches, w, learn, ts.pretrain_steps)
+            learn = active & (sampled.size >= jnp.maximum(form.learning_starts, cfg.batch_size))
+            nets, met = self._updates(ts.nets, batches, w, form, learn, ts.pretrain_steps)
             new = ts.replace(
                 nets=nets, env_state=env_state, buffer=buffer,
+                # A new episode, a new random process (a form without one leaves the state as it was).
+                explore=ou_state if ou_state is ts.explore else jnp.where(done[:, None, None], 0.0, ou_state),
                 iterations=ts.iterations + active.astype(jnp.int32),
                 episodes=ts.episodes + jnp.where(active, done.sum(), 0).astype(jnp.int32),
                 env_steps=ts.env_steps + jnp.where(active, cfg.num_envs, 0).astype(jnp.int32),
@@ -519,6 +659,23 @@ class Learner:
         # Loss metrics: the mean over the iterations that made updates.
         return ts, dict(zip(CHUNK_STATS, stats, strict=True)) | loss_metrics(met / jnp.maximum(learned, 1))
 
-    def evaluate(self, ts: TrainState, key: jax.Array, num_episodes: int):
-        """Noise-free episodes of the current actors: success rate, return, flock distance, length, force."""
-        return rollout_metrics(self.env, self.policy_fn(ts.nets.actor), key, num_episodes, self.params)
+    def evaluate(self, ts: TrainState, key: jax.Array, num_episodes: int, total_episodes=1):
+        """Episodes of the current actors: success rate, return, flock distance, length, force.
+
+        Noise-free, or with the training's noise as it is after ``ts.episodes`` of ``total_episodes``
+        (``eval_noise`` 'exploring'); one random process per episode. The layouts come from ``key`` alone.
+        """
+        form, actor = self.form_of(ts), ts.nets.actor
+        if is_static(form.eval_noise) and not form.eval_noise:
+            return rollout_metrics(self.env, self.policy_fn(actor, form), key, num_episodes, self.params)
+        std = self.noise_std(form, ts.episodes, total_episodes)
+
+        def controller(k, obs, ou_state):
+            eps = jax.random.normal(k, obs.shape[:-1] + (2,))
+            perturb, ou_state = self.perturbation(form, eps, ou_state, std)
+            u = self.output(actor, obs, form)
+            return self.action_of(pick(form.eval_noise, lambda: u + perturb, lambda: u), form), ou_state
+
+        k_noise = jax.random.fold_in(key, 1)  # the layouts' key is ``key`` itself, as for noise-free episodes
+        explore = Explorer(k_noise, jnp.zeros((num_episodes, self.n, 2)), controller)
+        return rollout_metrics(self.env, None, key, num_episodes, self.params, explore=explore)

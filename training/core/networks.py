@@ -71,31 +71,43 @@ class MLP(nn.Module):
 
 
 class Actor(nn.Module):
-    """pi_i(o_i) -> the force agent i asks for, a 2-vector of length at most 1 (units of the largest force).
-
-    The env's action is polar, (magnitude, world angle / pi), and its angle jumps from 1 to -1 where a
-    force turns through west: a network with tanh outputs cannot follow a demonstrator across that seam,
-    and cloning the APF in that parameterisation reached success 0.02-0.11 where this one reached
-    0.51-0.60 (the same demonstrations, networks and updates; ``benchmarks/learning_cpu.md``). So the
-    actor outputs a Cartesian force, shrunk radially onto the unit disk (``y / max(1, |y|)``, which keeps
-    its direction's gradient outside the disk), and ``mjflock.env.action_from_force`` turns it into the
-    env's action. The critics see forces too.
-    """
+    """pi_i(o_i) before its head: two numbers per agent, which :func:`cartesian_head` or :func:`polar_head`
+    makes into the agent's output (``LearnerConfig.action_head``)."""
 
     hidden: Sequence[int]
     action_size: int = 2
 
     @nn.compact
     def __call__(self, obs):
-        y = MLP(self.hidden, self.action_size)(obs)
-        # |y| summed by hand over its few components: as a reduction it is a GPU kernel of its own, here it
-        # joins its neighbours' fusion (mjflock.sensors.dot says more).
-        length = jnp.sqrt(sum(y[..., k] ** 2 for k in range(y.shape[-1])))
-        return y / jnp.maximum(1.0, length)[..., None]
+        return MLP(self.hidden, self.action_size)(obs)
+
+
+def cartesian_head(y):
+    """A force on the unit disk from the network's two numbers: ``y`` shrunk radially (``y / max(1, |y|)``).
+
+    Ours. The env's action is polar, (magnitude, world angle / pi), and its angle jumps from 1 to -1 where a
+    force turns through west: a network with tanh outputs cannot follow a demonstrator across that seam,
+    and cloning the APF in that parameterisation reached success 0.02-0.11 where this one reached
+    0.51-0.60 (the same demonstrations, networks and updates; ``benchmarks/learning_cpu.md``). Outside the
+    disk the shrink keeps the gradient along the force's direction; ``mjflock.env.action_from_force``
+    turns the force into the env's action, and the critics see forces.
+    """
+    # |y| summed by hand over its few components: as a reduction it is a GPU kernel of its own, here it
+    # joins its neighbours' fusion (mjflock.sensors.dot says more).
+    length = jnp.sqrt(sum(y[..., k] ** 2 for k in range(y.shape[-1])))
+    return y / jnp.maximum(1.0, length)[..., None]
+
+
+def polar_head(y):
+    """The env's action itself, (magnitude, angle / pi) in [-1, 1]^2: ``tanh(y)``, as DDPG bounds its actions.
+
+    The paper's: its actors output "the magnitude and angle of the force".
+    """
+    return jnp.tanh(y)
 
 
 class Critic(nn.Module):
-    """Q_i(o_1..o_n, F_1..F_n): joint observations and the forces the agents' actions mean, flattened."""
+    """Q_i(o_1..o_n, u_1..u_n): joint observations and the agents' outputs (forces or polar actions), flattened."""
 
     hidden: Sequence[int]
 

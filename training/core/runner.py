@@ -39,7 +39,7 @@ import mjflock
 from training.core import buffer as rb
 from training.core import checkpoint
 from training.core.evaluate import METRICS
-from training.core.learner import Learner, LearnerConfig
+from training.core.learner import FORM_FIELDS, Form, Learner, LearnerConfig
 from training.core.runfolder import read_config
 from training.core.stats import summary_cell, summary_stats
 
@@ -96,14 +96,21 @@ class Protocol:
 class RunConfig:
     """One training program: variants × seeds on one arena."""
 
-    preset: Literal["cpu", "paper", "smoke"] = "cpu"
-    """Which built-in protocol the other defaults come from (``PRESETS`` at the end of this module)."""
+    preset: Literal["cpu", "paper", "tuned", "smoke"] = "cpu"
+    """Which built-in protocol and choices the other defaults come from (``PRESETS`` at the end of this module):
+    'paper' the paper's protocol and method as it describes them, 'tuned' the same protocol with our choices,
+    'cpu' our choices on a schedule for a 2-core CPU, 'smoke' seconds for tests."""
     arena: str = "flocking"
     """Arena name (``mjflock.registered()``) or path to an MJCF file."""
     variants: tuple[str, ...] = ("pwd",)
     """Methods to train side by side in one program (names from ``training.variants.VARIANTS``)."""
+    sweep: tuple[str, ...] = ()
+    """Other values of the runs' traced choices (``training.core.learner.FORM_FIELDS``: input_scaling,
+    action_head, noise, noise_start, noise_end, ou_theta, ou_sigma, eval_noise, learning_starts) to train beside
+    the config's own in the same program: each entry ``field=value[,field=value...]`` trains every variant once
+    more, as ``variant[entry]`` (``--sweep input_scaling=none action_head=polar`` triples the runs)."""
     num_seeds: int = 1
-    """Seeds per variant."""
+    """Seeds per variant (and per sweep entry)."""
     seed: int = 0
     """First seed; runs use seed, seed + 1, ..."""
     run_dir: str | None = None
@@ -128,16 +135,10 @@ class RunConfig:
     (the README's "Run the paper (GPU)")."""
     gpu_scheduling: Literal["default", "LHS", "CONCURRENT", "SERIALIZE"] = "CONCURRENT"
     """How XLA orders the kernels of a GPU program's CUDA graphs (``xla_gpu_command_buffer_scheduling_mode``):
-    CONCURRENT (the default since 2026-12-21) orders them only by the buffers they share, so independent
-    kernels run side by side; 'default' leaves XLA's choice (LHS: one after another). Same numbers either
-    way; with ``gpu_sample_first`` it halved a ``paper`` iteration on an H100 (157 to 78 µs,
-    ``benchmarks/gpu_session24/``). No effect on a CPU."""
-    gpu_sample_first: bool = True
-    """On a GPU, train with ``learner.sample_first`` on: an iteration's minibatches are drawn before its
-    transitions are stored, so that the update need not wait for the env step (the paper's Algorithm 1
-    stores first; a transition then joins the minibatches one iteration later). config.json records
-    ``learner.sample_first`` as the run used it. ``--no-gpu-sample-first`` keeps the paper's order on a GPU
-    too; ``--learner.sample-first`` turns it on everywhere. No effect on a CPU."""
+    CONCURRENT (the default) orders them only by the buffers they share, so independent kernels run side by
+    side; 'default' leaves XLA's choice (LHS: one after another). Same numbers either way; with
+    ``learner.sample_first`` it halved an iteration of the paper's protocol on an H100 (``benchmarks/``).
+    No effect on a CPU."""
     gpu_dot_merger: bool = True
     """Let XLA's dot merger join matrix products that share an operand into one (``xla_gpu_dot_merger_threshold_mb``):
     the critic's TD pass and the actor loss's pass through it then run as one product per layer (1-2
@@ -157,6 +158,7 @@ class RunConfig:
             raise ValueError("each variant may be listed once.")
         if self.num_seeds < 1:
             raise ValueError("num_seeds (--num-seeds) must be at least 1.")
+        sweep_configs(self.learner, self.sweep)  # one clear error for an entry it cannot read
         if self.stop_after_seconds is not None and self.stop_after_seconds <= 0:
             raise ValueError("stop_after_seconds (--stop-after-seconds) must be positive.")
         if self.stop_after_episodes is not None and not 0 < self.stop_after_episodes < self.protocol.episodes:
@@ -169,15 +171,64 @@ class RunConfig:
         return self
 
 
-def for_backend(config: RunConfig, backend: str | None = None) -> RunConfig:
-    """``config`` as it trains on ``backend`` (None: JAX's default backend): on a GPU, ``gpu_sample_first``
-    turns ``learner.sample_first`` on for a new run. What :class:`Program` runs and records in config.json.
-    A resumed run trains as its config.json says, whatever the backend (a run folder of a CPU, or of an
-    mjflock before this option, goes on in the store-first order it began in)."""
-    backend = jax.default_backend() if backend is None else backend
-    if backend == "gpu" and config.gpu_sample_first and not config.learner.sample_first and not config.resume:
-        return dataclasses.replace(config, learner=dataclasses.replace(config.learner, sample_first=True))
-    return config
+def parse_sweep_entry(entry: str) -> dict:
+    """``"field=value,field=value"`` as ``{field: value}`` over :data:`FORM_FIELDS`, each value of its field's type."""
+    types = {f.name: f.type for f in dataclasses.fields(LearnerConfig)}
+    out = {}
+    for part in entry.split(","):
+        name, eq, value = part.partition("=")
+        name = name.strip().replace("-", "_")
+        if not eq or name not in FORM_FIELDS:
+            raise ValueError(f"--sweep entry {entry!r}: each part must be field=value with a field among "
+                             f"{', '.join(FORM_FIELDS)} (choices a run carries as traced numbers).")
+        if name in out:
+            raise ValueError(f"--sweep entry {entry!r} sets {name} twice.")
+        kind = types[name]
+        try:
+            out[name] = int(value) if kind in (int, "int") else float(value) if kind in (float, "float") else value
+        except ValueError:
+            raise ValueError(f"--sweep entry {entry!r}: {name} takes a number, not {value!r}.") from None
+    return out
+
+
+def sweep_configs(learner: LearnerConfig, sweep: tuple[str, ...]) -> list[tuple[str, LearnerConfig]]:
+    """The program's learner configs: ``("", learner)`` and, per sweep entry, ``(entry, learner with its values)``.
+
+    Each is validated: a value :class:`LearnerConfig` refuses gives its one-sentence error, naming the entry.
+    """
+    out = [("", learner)]
+    for entry in sweep:
+        changed = dataclasses.replace(learner, **parse_sweep_entry(entry))
+        try:
+            changed.validate()
+        except ValueError as e:
+            raise ValueError(f"--sweep entry {entry!r}: {e}") from None
+        if any(entry == e for e, _ in out):
+            raise ValueError(f"--sweep lists {entry!r} twice.")
+        out.append((entry, changed))
+    return out
+
+
+class Run(NamedTuple):
+    """One run of a program: its label in metrics and tables, its method, its seed and its learner config."""
+
+    label: str
+    """``variant``, or ``variant[entry]`` for a sweep entry."""
+    variant: str
+    seed: int
+    learner: LearnerConfig
+
+
+def program_runs(cfg: RunConfig) -> list[Run]:
+    """A program's runs in their order on the run axis: variants, then sweep entries, then seeds."""
+    configs = sweep_configs(cfg.learner, cfg.sweep)
+    return [Run(v if not entry else f"{v}[{entry}]", v, cfg.seed + s, lc)
+            for v in cfg.variants for entry, lc in configs for s in range(cfg.num_seeds)]
+
+
+def stacked_forms(runs: list[Run]) -> Form:
+    """The runs' :class:`Form` values, one row per run: what ``jax.vmap(learner.init)`` takes."""
+    return jax.tree.map(lambda *x: jnp.stack(x), *[Form.of(r.learner) for r in runs])
 
 
 def _to_jsonable(x):
@@ -190,6 +241,9 @@ def _to_jsonable(x):
 
 RECORD_EXTRAS = {"algo", "arena_sha256", "arena_path", "mjflock", "jax", "device"}
 """What config.json holds beside the :class:`RunConfig` fields (``Program._make_folder``)."""
+RETIRED = {"gpu_sample_first"}
+"""Settings older config.json files hold that no longer exist: their effect is recorded elsewhere (a GPU run's
+update order as ``learner.sample_first``), so they are read past."""
 
 
 def config_from_json(d: dict, where: str = "config.json") -> RunConfig:
@@ -209,7 +263,7 @@ def config_from_json(d: dict, where: str = "config.json") -> RunConfig:
         return {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
 
     names = {f.name for f in dataclasses.fields(RunConfig)} - {"protocol", "learner"}
-    top = fields(RunConfig, {k: v for k, v in d.items() if k not in RECORD_EXTRAS | {"protocol", "learner"}})
+    top = fields(RunConfig, {k: v for k, v in d.items() if k not in RECORD_EXTRAS | RETIRED | {"protocol", "learner"}})
     rest = {k: v for k, v in top.items() if k in names}
     try:
         p = Protocol(**fields(Protocol, d.get("protocol", {}), "protocol."))
@@ -350,12 +404,13 @@ class Program:
     def __init__(self, config: RunConfig):
         from training.variants import VARIANTS, stacked
 
-        self.cfg = config = for_backend(config.validate())
+        self.cfg = config = config.validate()
         self.env = mjflock.make(config.arena)
-        self.learner = Learner(self.env, config.learner)
-        self.runs = [(v, config.seed + s) for v in config.variants for s in range(config.num_seeds)]
-        sw = [VARIANTS[v] for v, _ in self.runs]
-        self.switches = stacked([v for v, _ in self.runs])
+        self.learner = Learner(self.env, config.learner, traced_form=bool(config.sweep))
+        self.runs = program_runs(config)
+        sw = [VARIANTS[r.variant] for r in self.runs]
+        self.switches = stacked([r.variant for r in self.runs])
+        self.forms = stacked_forms(self.runs)
         self.any_pretrain = any(s.pretrain > 0 for s in sw) and config.protocol.pretrain_steps > 0
         self.any_online_demo = any(s.online_demo > 0 for s in sw)
         self.needs_demos = self.any_pretrain or self.any_online_demo
@@ -365,8 +420,8 @@ class Program:
     def initial_state(self):
         """Every run's state before training: its networks and first episodes from its seed's key, its variant's
         switches. What a new run starts from, and the template ``--resume`` reads a checkpoint into."""
-        keys = jax.vmap(jax.random.PRNGKey)(jnp.array([s for _, s in self.runs]))
-        return self.programs.init(keys, self.switches)
+        keys = jax.vmap(jax.random.PRNGKey)(jnp.array([r.seed for r in self.runs]))
+        return self.programs.init(keys, self.switches, self.forms)
 
     def _stopped(self, signum: int | None, episodes: bool = False) -> dict:
         """What a run stopped early returns, after saying how to continue it.
@@ -458,10 +513,10 @@ class Program:
         host = jax.device_get({"episodes": ts.episodes, "env_steps": ts.env_steps, "updates": ts.nets.updates,
                                "pretrain_steps": ts.pretrain_steps})
         vals = jax.device_get(values)
-        for r, (variant, seed) in enumerate(self.runs):
+        for r, run in enumerate(self.runs):
             if mask is not None and not mask[r]:
                 continue
-            row = {"kind": kind, "algo": variant, "seed": seed} | {k: int(v[r]) for k, v in host.items()}
+            row = {"kind": kind, "algo": run.label, "seed": run.seed} | {k: int(v[r]) for k, v in host.items()}
             row |= {k: _number(np.asarray(v)[r]) for k, v in vals.items()}
             rows.append(row | (extra or {}))
         return rows
@@ -530,14 +585,14 @@ class Program:
         eval_key = jax.random.fold_in(jax.random.PRNGKey(p.eval_seed), 0)
 
         def evaluate(point_name, mask=None):
-            res = self.programs.evaluate(ts, eval_key, p.eval_episodes)
+            res = self.programs.evaluate(ts, eval_key, p.eval_episodes, p.episodes)
             rows = self._rows("eval", ts, {f"eval/{m}": res[m] for m in METRICS}, {"point": point_name}, mask)
             self._write_rows(rows)
             host["evals"].extend(rows)
 
         with _Signals() as signals:  # Ctrl-C or SIGTERM: stop at the next chunk boundary, with a checkpoint
             if host["phase"] == "pretrain":
-                pretrains = [VARIANTS[v].pretrain > 0 for v, _ in self.runs]  # the others get no pretraining rows
+                pretrains = [VARIANTS[r.variant].pretrain > 0 for r in self.runs]  # the others get no pretraining rows
                 if self.any_pretrain:
                     done = int(jax.device_get(ts.pretrain_steps).max())
                     # ``initial``: a resumed run's bar starts where it stopped, and its rate counts this command only.
@@ -618,8 +673,8 @@ class Program:
             print(f"episodes.rrd not written ({e}); make it later with python -m viz.replay --source run "
                   f"--path {self.run_dir}", file=sys.stderr)
             return
-        actor0 = jax.tree.map(lambda x: x[0], ts.nets.actor)
-        record_policy(self.env, self.learner.policy_fn(actor0), jax.random.PRNGKey(self.cfg.protocol.eval_seed), n,
+        actor0, form0 = jax.tree.map(lambda x: x[0], (ts.nets.actor, ts.form))
+        record_policy(self.env, self.learner.policy_fn(actor0, form0), jax.random.PRNGKey(self.cfg.protocol.eval_seed), n,
                       self.run_dir / "episodes.rrd", self.learner.params)
 
     def _plot(self):
@@ -672,10 +727,10 @@ class ChunkPrograms(NamedTuple):
     ``iterations`` and ``num_episodes`` are static (one compile per value).
     """
 
-    init: Callable  # (keys, switches) -> TrainState
+    init: Callable  # (keys, switches, forms) -> TrainState
     pretrain: Callable  # (ts, demos, steps) -> (ts, metrics)
     online: Callable  # (ts, demos or None, iterations, total_episodes) -> (ts, metrics)
-    evaluate: Callable  # (ts, key, num_episodes) -> results
+    evaluate: Callable  # (ts, key, num_episodes, total_episodes) -> results
 
 
 def chunk_programs(learner: Learner, gpu_scheduling: str | None = None, sharding=None,
@@ -692,7 +747,8 @@ def chunk_programs(learner: Learner, gpu_scheduling: str | None = None, sharding
                          donate_argnums=0, compiler_options=opts),
         online=jax.jit(jax.vmap(learner.online_chunk, in_axes=(0, None, None, None)), static_argnums=2,
                        donate_argnums=0, compiler_options=opts),
-        evaluate=jax.jit(jax.vmap(learner.evaluate, in_axes=(0, None, None)), static_argnums=2, compiler_options=opts),
+        evaluate=jax.jit(jax.vmap(learner.evaluate, in_axes=(0, None, None, None)), static_argnums=2,
+                         compiler_options=opts),
     )
 
 
@@ -710,9 +766,27 @@ def estimate_buffer_bytes(learner: Learner) -> int:
     return rb.transition_bytes(learner.example) * learner.cfg.buffer_size
 
 
+PAPER_FORM = dict(input_scaling="none", action_head="polar", noise="ou", eval_noise="none", learning_starts=32,
+                  sample_first=False)
+"""Where the paper's method differs from our defaults (``LearnerConfig``), as the paper states or reads literally:
+raw inputs (it mentions no normalisation); actors that output "the magnitude and angle of the force", through a
+tanh as in DDPG, and critics that take them; Algorithm 1's "random process N" restarted every episode, DDPG's
+Ornstein-Uhlenbeck process (theta 0.15, sigma 0.2); evaluation of the actors as they are (the noise is "for action
+exploration"); updates from the first full minibatch (Algorithm 1 updates at every step and names no warm-up); and
+every transition stored before the iteration's minibatches are drawn, as Algorithm 1 orders it."""
+
+TUNED_FORM = dict(sample_first=True)
+"""The 'tuned' preset's one change to ``LearnerConfig``'s defaults: an iteration's minibatches are drawn before its
+transitions are stored (a transition joins the minibatches one iteration later), so that a GPU can run the update
+beside the env step: about 78 against 100 µs per iteration of the paper's protocol on an H100 (``benchmarks/``)."""
+
 PRESETS: dict[str, tuple[Protocol, LearnerConfig]] = {
-    "paper": (Protocol(), LearnerConfig()),
-    # The CPU default: the paper's networks, losses and hyperparameters, a scaled-down schedule.
+    # The paper's protocol and method (Section V.A, Table I, Algorithm 1); PAPER_FORM lists what that changes.
+    "paper": (Protocol(), LearnerConfig(**PAPER_FORM)),
+    # The paper's protocol with our choices: fixed input scaling, Cartesian force head, decaying Gaussian noise,
+    # noise-free evaluation, updates after 1,000 transitions, minibatches drawn before the store.
+    "tuned": (Protocol(), LearnerConfig(**TUNED_FORM)),
+    # The CPU default, with our choices: the paper's networks, losses and hyperparameters, a scaled-down schedule.
     # 20,000 pretraining updates on minibatches of 256 per agent instead of 300,000 on 32; 16 envs per
     # run with 4 updates per agent per iteration (one update per 4 transitions instead of one per
     # transition); 12,000 episodes instead of 200,000 (evaluated at 6,000 and 12,000); tau 0.005

@@ -27,6 +27,17 @@ def summary_cell(stats: dict) -> str:
     return f"{stats['mean']:.3f} [{stats['ci95'][0]:.3f}, {stats['ci95'][1]:.3f}]"
 
 
+def bootstrap_diff_ci(a, b, num: int = 10_000, seed: int = 0, ratio: bool = False) -> tuple[float, float]:
+    """95% percentile bootstrap interval of mean(a) - mean(b) (or mean(a) / mean(b) where ``ratio``), the seeds of
+    each resampled on their own: two methods' seeds are independent runs, not pairs."""
+    x, y = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    rng = np.random.default_rng(seed)
+    mx = x[rng.integers(0, x.size, (num, x.size))].mean(axis=1)
+    my = y[rng.integers(0, y.size, (num, y.size))].mean(axis=1)
+    stat = mx / my if ratio else mx - my
+    return float(np.percentile(stat, 2.5)), float(np.percentile(stat, 97.5))
+
+
 def bootstrap_ci(values, num: int = 10_000, seed: int = 0) -> tuple[float, float]:
     """95% percentile bootstrap interval of the mean over seeds (one value: the value itself)."""
     v = np.asarray(values, np.float64)
