@@ -37,8 +37,12 @@ sys.path[:0] = [str(HERE.parent), str(HERE)]  # the package, and collect.py besi
 import matplotlib.pyplot as plt  # noqa: E402  (viz.plots, imported below, switches it to the headless Agg backend)
 from collect import CollectError, settings  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
+from screening import efficiency_figure, efficiency_table, episode_series, span_tables, split_label  # noqa: E402
+from screening import figure as screening_figure  # noqa: E402
 
 from mjflock.arena import load_arena  # noqa: E402
+from training.core.learner import LearnerConfig  # noqa: E402
+from training.core.runner import PAPER_FORM, TUNED_FORM  # noqa: E402
 from training.core.stats import summary_cell, summary_stats  # noqa: E402
 from viz.plots import NoRowsYet, RunError, load_runs, plot  # noqa: E402
 
@@ -143,41 +147,56 @@ DEMOS = ("protocol.demo_setting", "protocol.demo_episodes")
 
 
 def against_paper(program_dir: Path) -> tuple[dict, dict] | None:
-    """A ``paper``-preset program's settings and the paper protocol's, as ``collect.settings`` compares runs (so
-    settings that change no number, ``collect.UNPOOLED``, are left out; a config without the arena's hash counts
-    as the built-in arena); None for a program on another preset. ``collect.py`` keeps every run of one raw
-    folder on its first run's settings, so the folder's ``config.json`` speaks for all of them."""
+    """A program's settings and those of the paper's protocol with our choices (``Protocol()`` and ``LearnerConfig()``:
+    what the ``paper`` preset was before the paper's own form had a preset), as ``collect.settings`` compares runs
+    (so settings that change no number, ``collect.UNPOOLED``, are left out; a config without the arena's hash counts
+    as the built-in arena); None for a program on another preset (``cpu``, ``smoke``), or one that sweeps forms.
+    ``collect.py`` keeps every run of one raw folder on its first run's settings, so the folder's ``config.json``
+    speaks for all of them."""
     c = config(program_dir)
-    if c.get("preset") != "paper":
+    if c.get("preset") not in ("paper", "tuned") or c.get("sweep"):
         return None
     builtin = builtin_arena()
     try:
         mine = settings({"arena_sha256": builtin} | c, program_dir / "config.json")
-        paper = settings({"arena_sha256": builtin}, program_dir / "config.json")  # the defaults: the paper's
+        ours = settings({"arena_sha256": builtin}, program_dir / "config.json")  # the defaults
     except CollectError as e:
         raise SystemExit(str(e)) from None
-    return mine, paper
+    return mine, ours
+
+
+def _differs(against: tuple[dict, dict] | None, ignore=()) -> dict | None:
+    """The settings in which a program (its ``against_paper``) differs from the defaults, those in ``ignore`` aside."""
+    if against is None:
+        return None
+    mine, ours = against
+    return {k: mine.get(k) for k in mine.keys() | ours.keys() if mine.get(k) != ours.get(k) and k not in ignore}
+
+
+OURS_GPU = {"learner." + k: v for k, v in TUNED_FORM.items()}
+"""How the ``tuned`` preset differs from the defaults: each iteration's minibatches are drawn before its transition is
+stored (the GPU's fast order), not after. GPU runs of the paper's protocol with our choices ran so."""
+
+PAPER_METHOD = {"learner." + k: v for k, v in PAPER_FORM.items() if getattr(LearnerConfig(), k) != v}
+"""How the ``paper`` preset (the paper's method as it reads) differs from the defaults (our choices)."""
 
 
 def paper_protocol(against: tuple[dict, dict] | None) -> bool:
-    """Whether a program (its ``against_paper``) runs the paper's own protocol: the ``paper`` preset with its
-    protocol and learner unchanged, on the built-in arena. Such programs pool into the paper-protocol table
-    (``raw/paper_early*`` do not: other evaluation points, other learner settings)."""
-    return against is not None and against[0] == against[1]
-
-
-GPU_ORDER = {"learner.sample_first": True}
-"""The one setting in which a GPU run of the paper's protocol differs from it by default: each iteration's
-minibatches are drawn before its transition is stored (``RunConfig.gpu_sample_first``), not after."""
+    """Whether a program runs the paper's protocol with our choices and minibatches drawn after the store, as every
+    CPU run of it did: the defaults unchanged, on the built-in arena (``raw/paper_early*`` do not: other evaluation
+    points, other learner settings)."""
+    return _differs(against) == {}
 
 
 def paper_protocol_gpu(against: tuple[dict, dict] | None) -> bool:
-    """Whether a program (its ``against_paper``) runs the paper's protocol but for the GPU's minibatch order
-    (``GPU_ORDER``) alone. Such programs pool into a table of their own, beside the paper-protocol one."""
-    if against is None:
-        return False
-    mine, paper = against
-    return {k: mine.get(k) for k in mine.keys() | paper.keys() if mine.get(k) != paper.get(k)} == GPU_ORDER
+    """Whether a program runs the paper's protocol with our choices as the ``tuned`` preset has them (``OURS_GPU``):
+    the GPU runs of it. Such programs pool into a table of their own, beside the store-first one."""
+    return _differs(against) == OURS_GPU
+
+
+def paper_method(against: tuple[dict, dict] | None) -> bool:
+    """Whether a program runs the ``paper`` preset unchanged: the paper's protocol and method (``PAPER_METHOD``)."""
+    return _differs(against) == PAPER_METHOD
 
 
 def paper_demos(against: tuple[dict, dict] | None) -> bool:
@@ -189,13 +208,12 @@ def paper_demos(against: tuple[dict, dict] | None) -> bool:
 
 def demonstrations(against: tuple[dict, dict] | None, base: dict) -> str | None:
     """Which demonstrations a program (its ``against_paper``) learns from, where it differs from the paper's
-    protocol in ``base`` (``{}``: none; ``GPU_ORDER``) and in its demonstrations alone: "standard" (the
+    protocol in ``base`` (``{}``: none; ``OURS_GPU``, ``PAPER_METHOD``) and in its demonstrations alone: "standard" (the
     paper's Tables II and III), "worse", "fewer: 1,500 episodes"; None for any other program."""
     if against is None:
         return None
     mine, paper = against
-    rest = {k: mine.get(k) for k in mine.keys() | paper.keys() if mine.get(k) != paper.get(k) and k not in DEMOS}
-    if rest != base:
+    if _differs(against, DEMOS) != base:
         return None
     setting, episodes = mine[DEMOS[0]], mine[DEMOS[1]]
     if episodes == paper[DEMOS[1]]:
@@ -336,11 +354,25 @@ def summary(rows: list[dict]) -> dict[tuple[str, str], list[dict]]:
     return out
 
 
+def display(label: str) -> str:
+    """A run label as a table shows it: the method's name, and the form a sweep gave it (``pwd[noise=ou]``)."""
+    method, form = split_label(label)
+    return NAMES.get(method, method) + (f" [{form}]" if form else "")
+
+
+def labels_in_order(labels) -> list[str]:
+    """Run labels, methods in the paper's order (``NAMES``), each method's forms in the order they came."""
+    order = list(NAMES)
+    seen = list(dict.fromkeys(labels))
+    return sorted(seen, key=lambda lab: (order.index(split_label(lab)[0]) if split_label(lab)[0] in order else len(order),
+                                         seen.index(lab)))
+
+
 def table(rows: list[dict], points: list[str], paper: bool) -> list[str]:
     head = "| method | point | seeds | " + " | ".join(METRICS) + (" | paper success (100k / 200k) |" if paper else " |")
     lines = [head, "|" + " --- |" * (3 + len(METRICS) + int(paper))]
     groups = summary(rows)
-    for algo in [a for a in NAMES if any(k[0] == a for k in groups)]:
+    for algo in labels_in_order(k[0] for k in groups):
         for point in points:
             rs = groups.get((algo, point))
             if not rs:
@@ -349,7 +381,7 @@ def table(rows: list[dict], points: list[str], paper: bool) -> list[str]:
             extra = ""
             if paper:
                 extra = f" {PAPER_SUCCESS[algo][0]:.3f} / {PAPER_SUCCESS[algo][1]:.3f} |" if algo in PAPER_SUCCESS else " |"
-            lines.append(f"| {NAMES[algo]} | {point} | {len(rs)} | " + " | ".join(cells) + " |" + extra)
+            lines.append(f"| {display(algo)} | {point} | {len(rs)} | " + " | ".join(cells) + " |" + extra)
     return lines
 
 
@@ -435,12 +467,17 @@ def main(argv: list[str] | None = None) -> int:
     against = {name: against_paper(raw / name) for name in by_program}
     pooled = []  # (figure, its title, the pooled rows): the paper's protocol, then it with the GPU's order
     for figure, title, heading, which, what in (
-            ("paper_protocol.png", "The paper's protocol", "the paper's own protocol", paper_protocol,
-             "of the paper's protocol (preset `paper`, learner and protocol unchanged)"),
-            ("paper_protocol_gpu.png", "The paper's protocol, GPU minibatch order",
-             "the paper's protocol with the GPU's minibatch order", paper_protocol_gpu,
-             "of the paper's protocol with the GPU's one default change (`learner.sample_first`: each iteration's "
-             "minibatches drawn before its transition is stored, where Algorithm 1 and the CPU store it first)")):
+            ("paper_method.png", "The paper's method", "the paper's method (preset `paper`)", paper_method,
+             "of the paper's protocol and method as it reads (preset `paper`: raw inputs, a (magnitude, angle) "
+             "head, Ornstein-Uhlenbeck noise, updates from the first minibatch, minibatches after the store)"),
+            ("paper_protocol.png", "The paper's protocol, our choices", "the paper's protocol with our choices",
+             paper_protocol,
+             "of the paper's protocol with our choices (scaled inputs, Cartesian force head, decaying Gaussian noise), "
+             "each iteration's minibatches drawn after its transition is stored, as Algorithm 1 orders it"),
+            ("paper_protocol_gpu.png", "The paper's protocol, our choices, tuned order",
+             "the paper's protocol with our choices as the `tuned` preset has them", paper_protocol_gpu,
+             "of the `tuned` preset: the paper's protocol with our choices, each iteration's minibatches drawn "
+             "before its transition is stored (`learner.sample_first`), the GPU's fast order")):
         names = [name for name, rows in by_program.items() if rows and which(against[name])]
         if not names:
             continue
@@ -452,11 +489,19 @@ def main(argv: list[str] | None = None) -> int:
                   "(one run: its number alone). The paper's columns: its Tables II and III, means of 3 seeds.", "",
                   *paper_table(rows), "",
                   f"The same as a picture: `{figure}`.", ""]
+    # The sample-efficiency figures: the runs of each pooled table's programs (the paper's method, our choices).
+    efficiency = [(figure.replace(".png", "_efficiency.png"), title,
+                   [name for name in by_program if trains[name] and which(against[name])])
+                  for figure, title, which in (("paper_method.png", "The paper's method", paper_method),
+                                               ("paper_protocol_gpu.png", "The paper's protocol, our choices, tuned "
+                                                "order", paper_protocol_gpu))]
+    efficiency = [e for e in efficiency if e[2]]
     demos = []  # (figure, its title, the rows, each with its program's "setting"): the CPU's, then the GPU's
     for figure, title, heading, base in (
-            ("demonstrations.png", "The paper's protocol", "the paper's own protocol", {}),
-            ("demonstrations_gpu.png", "The paper's protocol, GPU minibatch order",
-             "the paper's protocol with the GPU's minibatch order", GPU_ORDER)):
+            ("demonstrations.png", "The paper's protocol, our choices", "the paper's protocol with our choices", {}),
+            ("demonstrations_gpu.png", "The paper's protocol, our choices, tuned order",
+             "the paper's protocol with our choices as the `tuned` preset has them", OURS_GPU),
+            ("demonstrations_paper.png", "The paper's method", "the paper's method (preset `paper`)", PAPER_METHOD)):
         kinds = {name: demonstrations(against[name], base) for name in by_program if by_program[name]}
         names = [name for name, kind in kinds.items() if kind is not None]
         if len({kinds[name] for name in names}) < 2:
@@ -482,6 +527,15 @@ def main(argv: list[str] | None = None) -> int:
         if spans:
             lines += ["Success of the exploring (noisy) training episodes, by span of training episodes (each seed's "
                       "training rows in the span averaged; mean and 95% bootstrap interval over seeds):", "", *spans, ""]
+        series = episode_series(curves[name])
+        if series and configs[name].get("sweep"):  # methods x forms: the screening's tables
+            lines += ["Exploring success by span of training episodes, per method and form (each seed's chunks in "
+                      "the span weighted by their episodes; mean and 95% bootstrap interval over seeds):", "",
+                      *span_tables(series), ""]
+        if series:
+            lines += ["Sample efficiency: training episodes until a run's exploring success over its last 1,000 "
+                      "episodes first reached each level (mean and 95% bootstrap interval over the seeds that did):",
+                      "", *efficiency_table(series), ""]
     (out / "tables.md").write_text("\n".join(lines) + "\n")
     with open(out / "per_seed.csv", "w", newline="") as f:
         w = csv.writer(f)
@@ -497,6 +551,22 @@ def main(argv: list[str] | None = None) -> int:
         figures += 1
     for figure, title, rows in pooled:
         fig = paper_figure(rows, title)
+        fig.savefig(out / figure, dpi=120)
+        plt.close(fig)
+        figures += 1
+    for name in by_program:  # a program that sweeps forms: each form's methods on a log axis of episodes
+        series = episode_series(curves[name]) if configs[name].get("sweep") else {}
+        if series:
+            fig = screening_figure(series, f"program {name}: exploring success in the first training episodes")
+            fig.savefig(out / f"early_{name}.png", dpi=110)
+            plt.close(fig)
+            fig = efficiency_figure(series, f"program {name}", display)
+            fig.savefig(out / f"efficiency_{name}.png", dpi=110)
+            plt.close(fig)
+            figures += 2
+    for figure, title, names in efficiency:
+        train = [r | {"program": name} for name in names for r in curves[name]]
+        fig = efficiency_figure(episode_series(train), title, display)
         fig.savefig(out / figure, dpi=120)
         plt.close(fig)
         figures += 1

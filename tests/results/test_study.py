@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from training.core.runner import PAPER_FORM
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -277,12 +279,19 @@ def test_the_paper_protocol_table_pools_the_programs_on_that_protocol_and_only_t
                           [_eval_row("pwd", 5, "final", 200000, 0.99)]),
         "gpu_worse": ({"preset": "paper", "learner": {"sample_first": True}, "protocol": {"demo_setting": "worse"}},
                       [_eval_row("pwd", 0, "final", 200000, 0.5)]),
+        # The paper's method (the `paper` preset as it is now): a table of its own; with a sweep, in none.
+        "gpu_paper": ({"preset": "paper", "learner": PAPER_FORM}, [_eval_row("pwd", 0, "final", 200000, 0.0)]),
+        "gpu_screening": ({"preset": "paper", "learner": PAPER_FORM, "sweep": ["noise=gaussian"]},
+                          [_eval_row("pwd", 0, "final", 200000, 0.6)]),
     }
     _write_programs(raw, programs)
     assert build.main(["--raw", str(raw), "--out", str(tmp_path)]) == 0
-    section = (tmp_path / "tables.md").read_text().split("## Tables II and III on the paper's own protocol")[1]
+    tables = (tmp_path / "tables.md").read_text()
+    method = tables.split("## Tables II and III on the paper's method (preset `paper`)")[1].split("## ")[0]
+    assert "pooled over the programs `gpu_paper`;" in method and "| PwD-MARL | 1 (0) | - | - | 0.000 |" in method
+    section = tables.split("## Tables II and III on the paper's protocol with our choices\n")[1]
     section = section.split("## The demonstrations on")[0]  # then the tables of the demonstrations, then programs
-    section, gpu = section.split("## Tables II and III on the paper's protocol with the GPU's")
+    section, gpu = section.split("## Tables II and III on the paper's protocol with our choices as the `tuned`")
     assert "pooled over the programs `paper_maddpg`, `paper_pwd`, `paper_pwd_s2`;" in section
     assert ("| PwD-MARL | 3 (0, 1, 2) | 0.700 [0.700, 0.700] | 0.920 [0.900, 0.940] | 0.920 [0.910, 0.930] (2 of 3 runs)"
             " | 0.890 | 0.912 |") in section
@@ -322,8 +331,8 @@ def test_the_demonstrations_table_sets_each_methods_sets_of_demonstrations_side_
     _write_programs(raw, programs)
     assert build.main(["--raw", str(raw), "--out", str(tmp_path)]) == 0
     tables = (tmp_path / "tables.md").read_text()
-    assert "## The demonstrations on the paper's protocol with the GPU" not in tables
-    section = tables.split("## The demonstrations on the paper's own protocol")[1].split("## Program ")[0]
+    assert "## The demonstrations on the paper's protocol with our choices as the `tuned`" not in tables
+    section = tables.split("## The demonstrations on the paper's protocol with our choices (")[1].split("## Program ")[0]
     assert ("pooled over the programs standard: `paper_maddpg`, `paper_pwd`, `paper_pwd_no_rl`; worse: "
             "`paper_pwd_worse`; fewer: 1,500 episodes: `paper_pwd_fewer`;") in section
     assert [line for line in section.splitlines() if line.startswith("| ") and "---" not in line][1:] == [
