@@ -52,15 +52,40 @@ class CReference:
         self.data.qvel[:] = qvel
         mujoco.mj_forward(self.model, self.data)
 
-    def ray(self, agent: int, origin_xy, direction_xy) -> float:
-        """Distance read by ``mujoco.mj_ray`` from origin along direction, or -1 if nothing is hit."""
+    def ray(self, agent: int, origin_xy, direction_xy, inside_reads_zero: bool = False) -> float:
+        """Distance read by ``mujoco.mj_ray`` from origin along direction, or -1 if nothing is hit.
+
+        ``inside_reads_zero``: an origin inside an obstacle or wall reads 0, as the task's rangefinders do
+        (``mjflock.sensors``), where ``mj_ray`` reads the distance to where the ray leaves the geom. Only a step
+        that ends in a collision can have such an origin, so the check (a loop over geoms) is asked for there.
+        """
         pnt = np.array([origin_xy[0], origin_xy[1], self.arena.agent_height], np.float64)
+        if inside_reads_zero and self._inside(pnt):
+            return 0.0
         vec = np.array([direction_xy[0], direction_xy[1], 0.0], np.float64)
         return mujoco.mj_ray(self.model, self.data, pnt, vec, self._group, 1,
                              int(self.arena.agent_body[agent]), self._geomid)
 
-    def rangefinders(self, pos, heading) -> np.ndarray:
-        """Readings (n, K) of the heading-turned rays, clipped to the cutoff like the env's."""
+    def _inside(self, pnt) -> bool:
+        """Whether a point lies inside a geom the rays see (group 0), from the geoms' placed frames."""
+        m, d = self.model, self.data
+        for g in np.flatnonzero(m.geom_group == 0):
+            local = d.geom_xmat[g].reshape(3, 3).T @ (pnt - d.geom_xpos[g])
+            size, kind = m.geom_size[g], m.geom_type[g]
+            if kind == mujoco.mjtGeom.mjGEOM_BOX:
+                inside = np.all(np.abs(local) <= size)
+            elif kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+                inside = np.linalg.norm(local) <= size[0]
+            elif kind in (mujoco.mjtGeom.mjGEOM_CAPSULE, mujoco.mjtGeom.mjGEOM_CYLINDER):
+                inside = np.linalg.norm(local[:2]) <= size[0] and abs(local[2]) <= size[1]
+            else:
+                inside = False
+            if inside:
+                return True
+        return False
+
+    def rangefinders(self, pos, heading, inside_reads_zero: bool = False) -> np.ndarray:
+        """Readings (n, K) of the heading-turned rays, clipped to the cutoff like the env's (``ray`` for the flag)."""
         a = self.arena
         out = np.zeros((a.num_agents, a.num_rays))
         for i in range(a.num_agents):
@@ -69,7 +94,7 @@ class CReference:
                 off = a.ray_offset[k]
                 origin = pos[i] + np.array([c * off[0] - s * off[1], s * off[0] + c * off[1]])
                 ang = heading[i] + a.ray_angle[k]
-                d = self.ray(i, origin, (np.cos(ang), np.sin(ang)))
+                d = self.ray(i, origin, (np.cos(ang), np.sin(ang)), inside_reads_zero)
                 out[i, k] = a.ray_range if d < 0 else min(d, a.ray_range)
         return out
 
@@ -142,7 +167,8 @@ class CFlockEnv:
         speed = np.linalg.norm(vel, axis=-1)
         self.heading = np.where(speed > 1e-6, np.arctan2(vel[:, 1], vel[:, 0]),
                                 np.where(force > 0, ang, self.heading))
-        self.readings = self.ref.rangefinders(pos, self.heading)
+        collision = self._collided(pos)
+        self.readings = self.ref.rangefinders(pos, self.heading, inside_reads_zero=collision)
         d_target = np.linalg.norm(pos - self.layout.target, axis=-1)
         d_flock = np.linalg.norm(pos - pos.mean(0), axis=-1)
         relu = lambda x: np.maximum(x, 0)  # noqa: E731
@@ -159,7 +185,6 @@ class CFlockEnv:
         ])
         reward = self._w @ terms
         self.d_target, self.d_flock = d_target, d_flock
-        collision = self._collided(pos)
         success = bool(np.all(d_target < p.d_arrive)) and not collision
         self.t += 1
         terminated = success or collision
