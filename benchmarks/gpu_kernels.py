@@ -50,8 +50,7 @@ def compile_chunk(out: str, runs: int, sample_first: bool, scheduling: str | Non
                   dot_merger: bool = True) -> None:
     """Write the optimised HLO of ``runs`` vmapped PwD-MARL runs' online chunk, compiled for the H100 target.
 
-    Built as every tree since session 5 builds it (``learner.online_chunk`` vmapped over runs, jitted with
-    its TrainState donated), so that older checkouts compile the same way.
+    Built as training builds it (the online chunk vmapped over runs, jitted with its TrainState donated).
     """
     os.environ.setdefault("JAX_SKIP_CUDA_CONSTRAINTS_CHECK", "1")  # no CUDA install to check: nothing runs
     os.environ["CUDA_VISIBLE_DEVICES"] = "-1"
@@ -65,24 +64,23 @@ def compile_chunk(out: str, runs: int, sample_first: bool, scheduling: str | Non
         raise NoPlugin("compiling for a GPU needs JAX's CUDA plugin (no GPU or CUDA install): in an environment of "
                        "its own, pip install -e '.[gpu-compile]' (benchmarks/gpu_kernels.py says why).") from None
     where = jax.sharding.NamedSharding(topologies.make_mesh(topo, (1,), ("x",)), jax.sharding.PartitionSpec())
+    from functools import partial
 
     import mjflock
+    from training.core.config import PRESETS
+    from training.core.interact import online_chunk
     from training.core.learner import Learner
-    from training.core.runner import PRESETS
     from training.variants import stacked
 
-    cfg = PRESETS["paper"][1]
-    if sample_first:
-        cfg = dataclasses.replace(cfg, sample_first=True)
+    cfg = dataclasses.replace(PRESETS["tuned"][1], sample_first=sample_first)
     learner = Learner(mjflock.make("flocking"), cfg)
     ts = jax.jit(jax.vmap(learner.init))(jax.vmap(jax.random.PRNGKey)(jnp.arange(runs)), stacked(["pwd"] * runs))
-    # Spelled out rather than training.core.runner.compiler_options, which older trees lack or spell otherwise.
     options = {} if scheduling is None else {"xla_gpu_command_buffer_scheduling_mode": scheduling}
-    if not dot_merger:  # RunConfig.gpu_dot_merger off
+    if not dot_merger:  # XlaConfig.dot_merger off
         options["xla_gpu_dot_merger_threshold_mb"] = 0
     options = options or None
-    chunk = jax.jit(jax.vmap(learner.online_chunk, in_axes=(0, None, None, None)), static_argnums=2, donate_argnums=0,
-                    compiler_options=options)
+    chunk = jax.jit(jax.vmap(partial(online_chunk, learner), in_axes=(0, None, None, None)), static_argnums=2,
+                    donate_argnums=0, compiler_options=options)
     abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=where), ts)
     Path(out).write_text(chunk.lower(abstract, None, iterations, 10**9).compile().as_text())
 
@@ -91,8 +89,7 @@ def count(hlo: str, capacity: int) -> dict:
     """The loop body's kernels: how many, by kind, by part, and the longest dependent chain."""
     sys.path.insert(0, str(HERE))
     import report
-
-    from training.core.hlo import computations
+    from hlo import computations
 
     comps = computations(hlo)
     ops = report.loop_body_ops(comps, capacity)
@@ -131,9 +128,9 @@ def main(argv=None) -> list[dict]:
         except NoPlugin as e:
             raise SystemExit(f"error: {e}") from None
         return []
-    from training.core.runner import PRESETS
+    from training.core.config import PRESETS
 
-    capacity = PRESETS["paper"][1].buffer_size
+    capacity = PRESETS["tuned"][1].buffer_size
     checkouts = [("this tree", ROOT)] + [(b, trees.checkout(b)) for b in args.baseline]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:

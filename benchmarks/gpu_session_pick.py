@@ -30,10 +30,10 @@ def options(what: str) -> tuple[list[str], list[str]]:
         pwd.append("--learner.sample-first")
         tput.append("--sample-first")
     if CONCURRENT in what:
-        pwd += ["--gpu-scheduling", "CONCURRENT"]
+        pwd += ["--xla.scheduling", "CONCURRENT"]
         tput += ["--gpu-scheduling", "CONCURRENT"]
     if NO_DOT_MERGER in what:
-        pwd.append("--no-gpu-dot-merger")
+        pwd.append("--xla.no-dot-merger")
         tput.append("--no-dot-merger")
     return pwd, tput
 

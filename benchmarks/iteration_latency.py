@@ -50,15 +50,15 @@ import numpy as np
 
 import mjflock
 from training.core import buffer as rb
-from training.core.hlo import computations
 from training.core.learner import Learner, LearnerConfig
-from training.core.runner import chunk_programs
-from training.core.runner import compiler_options as scheduling
+from training.core.xla import chunk_programs
+from training.core.xla import compiler_options as scheduling
 from training.variants import VARIANTS, stacked
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # run as a script or with -m
 import report  # noqa: E402
 import trees  # noqa: E402
+from hlo import computations  # noqa: E402
 
 
 def _ready(fn, divisor: int, snapshot=None):

@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import argparse
 import time
+from functools import partial
 
 import jax
 import jax.numpy as jnp
 
 import mjflock
+from training.core.interact import evaluate
 from training.core.learner import Learner, LearnerConfig
 from training.demos import ensure_demos
 from training.variants import stacked
@@ -39,7 +41,7 @@ def main():
     sw = stacked(runs)
     ts = jax.jit(jax.vmap(learner.init))(jax.vmap(jax.random.PRNGKey)(jnp.arange(len(runs))), sw)
     pre = jax.jit(jax.vmap(learner.pretrain_chunk, in_axes=(0, None, None)), static_argnums=2)
-    ev = jax.jit(jax.vmap(learner.evaluate, in_axes=(0, None, None)), static_argnums=2)
+    ev = jax.jit(jax.vmap(partial(evaluate, learner), in_axes=(0, None, None)), static_argnums=2)
     dev = jax.devices()[0]
     print(f"device {dev.platform} {dev.device_kind}; {time.strftime('%Y-%m-%d')}; demonstrations success "
           f"{d.metadata['success_rate']:.3f}; minibatch {args.batch}, tau {args.tau}, {args.seeds} seed(s) per "

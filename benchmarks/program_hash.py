@@ -2,7 +2,7 @@
 
     python benchmarks/program_hash.py                                  # this tree's hashes
     python benchmarks/program_hash.py --baseline /tmp/old              # beside a checkout's (git archive REV ... | tar x)
-    python benchmarks/program_hash.py --learner '{"critic_warmup": 5}' # with learner options changed
+    python benchmarks/program_hash.py --learner '{"learning_starts": 5}' # with learner options changed
 
 A GPU timing is only owed again where the program it times has changed. This lowers the ``paper``
 preset's online chunk (PwD-MARL and MADDPG in one vmapped program, ``--iterations`` iterations) and
@@ -30,14 +30,16 @@ import jax, jax.numpy as jnp
 import mjflock
 from training.core import buffer as rb
 from training.core.learner import Learner
-from training.core.runner import PRESETS
+from training.core.config import PRESETS
 from training.variants import stacked
+from functools import partial
+from training.core.interact import online_chunk
 iterations, changes = int(sys.argv[1]), json.loads(sys.argv[2])
-_, cfg = PRESETS["paper"]
+_, cfg = PRESETS["tuned"]
 learner = Learner(mjflock.make("flocking"), dataclasses.replace(cfg, **changes))
 ts = jax.eval_shape(jax.vmap(learner.init), jax.vmap(jax.random.PRNGKey)(jnp.arange(2)), stacked(["pwd", "maddpg"]))
 demos = jax.eval_shape(lambda: rb.from_arrays(jax.tree.map(lambda x: jnp.zeros((50,) + x.shape, x.dtype), learner.example)))
-online = jax.jit(jax.vmap(learner.online_chunk, in_axes=(0, None, None, None)), static_argnums=2)
+online = jax.jit(jax.vmap(partial(online_chunk, learner), in_axes=(0, None, None, None)), static_argnums=2)
 pretrain = jax.jit(jax.vmap(learner.pretrain_chunk, in_axes=(0, None, None)), static_argnums=2)
 texts = {"online": online.lower(ts, None, iterations, 10**9).as_text(),
          "pretrain": pretrain.lower(ts, demos, iterations).as_text()}
@@ -67,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         learner = json.loads(args.learner)
     except json.JSONDecodeError as e:
-        print(f"error: --learner is not JSON ({e.msg}); write e.g. '{{\"critic_warmup\": 5}}'.", file=sys.stderr)
+        print(f"error: --learner is not JSON ({e.msg}); write e.g. '{{\"learning_starts\": 5}}'.", file=sys.stderr)
         return 1
     sys.path.insert(0, str(ROOT))
     from training.core.learner import LearnerConfig

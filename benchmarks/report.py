@@ -10,8 +10,7 @@ import time
 from pathlib import Path
 
 import jax
-
-from training.core.hlo import NOT_KERNELS, computations, instruction, main_loop_body
+from hlo import NOT_KERNELS, computations, instruction, main_loop_body
 
 
 def timed(fn, reps: int) -> tuple[float, float]:
@@ -58,7 +57,7 @@ def loop_body_ops(hlo: str | dict[str, list[str]], carry_dim: int) -> collection
     The main loop is the ``while`` whose carry has an array with a dimension of ``carry_dim`` (the replay
     buffer's capacity, say). Custom calls count by target (``__cublas$gemm`` on a GPU), loops and
     conditionals nested in the body count with their own bodies' instructions under ``nested ...``.
-    ``hlo`` is the program's text, or its :func:`training.core.hlo.computations` (parsed once for both).
+    ``hlo`` is the program's text, or its :func:`hlo.computations` (parsed once for both).
     """
     comps = computations(hlo) if isinstance(hlo, str) else hlo
     body = main_loop_body(comps, carry_dim)

@@ -23,14 +23,18 @@ import mujoco
 
 import mjflock
 from training.core import buffer as rb
-from training.core.hlo import copies_with_dim
 from training.core.learner import Learner, LearnerConfig
-from training.core.runner import chunk_programs, estimate_buffer_bytes
+from training.core.xla import chunk_programs
 from training.variants import VARIANTS, stacked
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # run as a script or with -m
 import report  # noqa: E402
+from hlo import copies_with_dim  # noqa: E402
 
+
+def buffer_bytes(learner: Learner) -> int:
+    """Replay buffer bytes per run."""
+    return rb.transition_bytes(learner.example) * learner.cfg.buffer_size
 
 def measure(env, runs: int, variants: list[str], pretrain_steps: int, iterations: int, reps: int, cfg: LearnerConfig,
             scheduling: str | None = None, dot_merger: bool = True):
@@ -107,7 +111,7 @@ def main():
               f"{rows[-1]['iteration_us']:.0f} µs, compile {rows[-1]['compile_s']:.0f} s", flush=True)
     dev = jax.devices()[0]
     header = (f"device: {dev.platform} {dev.device_kind}; jax {jax.__version__}, mujoco {mujoco.__version__}; "
-              f"{time.strftime('%Y-%m-%d')}; replay buffer {estimate_buffer_bytes(Learner(env, cfg)) / 2**20:.1f} MiB "
+              f"{time.strftime('%Y-%m-%d')}; replay buffer {buffer_bytes(Learner(env, cfg)) / 2**20:.1f} MiB "
               f"per run ({args.buffer_size:,} transitions)\n"
               f"command: python benchmarks/train_throughput.py --runs {' '.join(map(str, args.runs))} "
               f"--variants {' '.join(args.variants)} --pretrain-steps {args.pretrain_steps} --iterations {args.iterations} "

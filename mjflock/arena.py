@@ -33,7 +33,24 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-ASSETS = Path(__file__).resolve().parent.parent / "assets"
+
+def _shipped_arenas() -> Path:
+    """The folder of the shipped arenas: the package's own ``assets`` folder inside an installed wheel (package
+    data, read through ``importlib.resources``), else the repository's ``assets/`` beside the package (a checkout,
+    an editable install)."""
+    from importlib import resources
+
+    try:
+        packaged = resources.files("mjflock") / "assets"
+        if packaged.is_dir() and any(p.name.endswith(".xml") for p in packaged.iterdir()):
+            return Path(str(packaged))
+    except (ModuleNotFoundError, NotADirectoryError):
+        pass
+    return Path(__file__).resolve().parent.parent / "assets"
+
+
+ASSETS = _shipped_arenas()
+"""The folder of the shipped arenas (``flocking.xml``, the gallery) and their guide, ``README.md``."""
 
 _ROUND = (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CAPSULE)
 _BOX = mujoco.mjtGeom.mjGEOM_BOX

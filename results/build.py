@@ -41,8 +41,8 @@ from screening import efficiency_figure, efficiency_table, episode_series, span_
 from screening import figure as screening_figure  # noqa: E402
 
 from mjflock.arena import load_arena  # noqa: E402
+from training.core.config import PAPER_FORM, TUNED_FORM  # noqa: E402
 from training.core.learner import LearnerConfig  # noqa: E402
-from training.core.runner import PAPER_FORM, TUNED_FORM  # noqa: E402
 from training.core.stats import summary_cell, summary_stats  # noqa: E402
 from viz.plots import NoRowsYet, RunError, load_runs, plot  # noqa: E402
 

@@ -46,7 +46,7 @@ class CollectError(ValueError):
 
 def settings(config: dict, where: Path) -> dict:
     """What must match for two runs to pool: the resolved protocol and learner, and the arena's hash."""
-    from training.core.runner import config_from_json
+    from training.core.config import config_from_json
 
     try:
         cfg = config_from_json(config, str(where))

@@ -1,7 +1,7 @@
 """How fast methods learn, and which choices make PwD-MARL's lead over MADDPG appear or vanish.
 
     python results/screening.py results/raw/gpu_screening                # tables to stdout
-    python results/screening.py results/raw/gpu_screening --out results/screening.md --figure results/screening.png
+    python results/screening.py results/raw/gpu_screening --out screening.md --figure screening.png
 
 Reads one program's rows (a run folder, or a ``results/raw/`` folder with ``metrics.jsonl.gz``), typically a
 ``training.compare --sweep`` program whose runs are labelled ``maddpg``, ``pwd``, ``maddpg[input_scaling=none]``,

@@ -3,7 +3,7 @@
     python results/study.py --budget-seconds 500            # run or resume until the budget is spent
     python results/study.py --list                          # what each program is and how far it got
 
-A program is several variants x seeds trained in ONE vmapped program (``training/core/runner.py``). Each
+A program is several variants x seeds trained in ONE vmapped program (``training/core/loop.py``). Each
 has its run folder under ``results/runs/<name>/`` (git-ignored: it holds the checkpoints). A finished
 run (its ``results.md`` exists) is skipped; one that has a ``config.json`` resumes from its last
 checkpoint with ``--resume``; otherwise it starts. Every command stops itself and checkpoints when the
@@ -100,7 +100,7 @@ def apf_row(raw_root: Path, episodes: int = 2500) -> None:
 
     import mjflock
     from training import apf
-    from training.core.runner import Protocol
+    from training.core.config import Protocol
 
     env = mjflock.make("flocking")
     key = jax.random.fold_in(jax.random.PRNGKey(Protocol().eval_seed), 0)

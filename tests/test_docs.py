@@ -9,19 +9,34 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def test_readme_python_examples_run():
-    text = (ROOT / "README.md").read_text()
-    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
-    assert len(blocks) >= 3
+DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+"""The pages a reader follows: the README and docs/."""
+
+
+def test_the_python_examples_of_the_readme_and_docs_run():
+    blocks = [b for page in DOCS for b in re.findall(r"```python\n(.*?)```", page.read_text(), flags=re.S)]
+    assert len(blocks) >= 4
     code = "\n".join(f"exec({b!r}, {{}})" for b in blocks)
     p = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-3000:]
 
 
-def test_readme_commands_name_real_modules():
-    text = (ROOT / "README.md").read_text()
-    for module in set(re.findall(r"python3 -m ((?:training|viz|benchmarks)\.\w+)", text)):
-        assert (ROOT / (module.replace(".", "/") + ".py")).exists(), module
+def test_the_commands_of_the_readme_and_docs_name_real_modules_and_options():
+    """Every ``python -m`` module they name exists, and every ``--option`` they give a command is in its --help."""
+    helps = {}
+    for page in DOCS:
+        text = page.read_text()
+        for module, rest in re.findall(r"python3? -m ((?:training|viz|benchmarks)\.\w+)([^\n`]*)", text):
+            assert (ROOT / (module.replace(".", "/") + ".py")).exists(), f"{page.name}: {module}"
+            options = re.findall(r"(?<![\w-])(--[a-z][\w.-]*)", rest)
+            if not options or not module.startswith(("training.", "viz.")):
+                continue
+            if module not in helps:
+                out = subprocess.run([sys.executable, "-m", module, "--help"], cwd=ROOT, capture_output=True,
+                                     text=True, timeout=300)
+                helps[module] = out.stdout + out.stderr
+            for option in options:
+                assert option in helps[module], f"{page.name}: {module} has no {option}"
 
 
 # A repository path as the docs write it: a top-level folder, then path characters, ending in a word character.

@@ -11,6 +11,6 @@ from training.variants import PAPER
 DEFAULT_VARIANTS = tuple(PAPER)
 
 if __name__ == "__main__":
-    from training.core.cli import main
+    from training.cli import main
 
     main(DEFAULT_VARIANTS, __doc__)

@@ -276,12 +276,24 @@ def load_demos(path: str | os.PathLike, env: mjflock.FlockEnv, params: mjflock.P
         raise refuse("has episode indices that do not add up to its transitions", _MAKE + " again")
     if metadata.get("num_transitions") != num_t or metadata.get("num_episodes") != num_e:
         raise refuse("has metadata counts that disagree with its arrays", _MAKE + " again")
+    floats = [k for k in ("obs", "action", "reward", "next_obs") if not np.all(np.isfinite(arrays[k]))]
+    if floats:
+        raise refuse(f"has values in '{floats[0]}' that are not finite (NaN or infinity): it is corrupt",
+                     _MAKE + " again")
     want = _params_dict(env.default_params if params is None else params)
     got = metadata.get("params", {})
     for name, value in want.items():
         if name not in got or not np.isclose(got[name], value, rtol=1e-6, atol=0):
             raise refuse(f"was made with Params.{name} = {got.get(name)}, this env uses {value}")
     return Demos(**arrays, metadata=metadata)
+
+
+def demo_buffer(env: mjflock.FlockEnv, protocol):
+    """The demonstration buffer a training program with ``protocol`` (``training.core.config.Protocol``) learns from:
+    :func:`ensure_demos` of its setting, episodes, seed and path."""
+    p = protocol
+    return ensure_demos(env, setting=p.demo_setting, episodes=p.demo_episodes, seed=p.demo_seed,
+                        path=p.demo_path).buffer()
 
 
 def ensure_demos(env: mjflock.FlockEnv, setting: str = "standard", episodes: int = 3000, seed: int = 0,

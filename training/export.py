@@ -47,30 +47,16 @@ def read_metrics(run_dir: str | os.PathLike) -> list[tuple[int, dict[str, Any]]]
     without an integer ``"seed"``, a ``"kind"`` and a numeric ``"env_steps"`` or ``"episodes"``.
     """
     try:
-        path = runfolder.metrics_file(run_dir)
-        if path is None:
-            raise ExportError(f"{run_dir} has no metrics.jsonl: pass a run folder that training wrote "
-                              "(it holds config.json and metrics.jsonl).")
-        text = runfolder.read_metrics_text(path)
+        path, numbered = runfolder.metrics_file(run_dir), runfolder.read_rows(run_dir)
     except runfolder.RunFolderError as e:
         raise ExportError(str(e)) from None
-    rows = []
-    for lineno, line in enumerate(text.splitlines(), 1):
-        if not line.strip():
-            continue
-        try:
-            row = json.loads(line)
-        except json.JSONDecodeError as e:
-            raise ExportError(f"{path}, line {lineno}: not valid JSON ({e.msg}); repair or delete that line.") from None
-        if not isinstance(row, dict):
-            raise ExportError(f"{path}, line {lineno}: expected a JSON object, got {type(row).__name__}.")
+    for lineno, row in numbered:
         if not isinstance(row.get("seed"), int) or isinstance(row.get("seed"), bool) or "kind" not in row:
             raise ExportError(f"{path}, line {lineno}: every row needs an integer \"seed\" and a \"kind\".")
         if not (_is_number(row.get("env_steps")) or _is_number(row.get("episodes"))):
             raise ExportError(f"{path}, line {lineno}: the row has neither \"env_steps\" nor \"episodes\" "
                               "to place it on a step axis.")
-        rows.append((lineno, row))
-    return rows
+    return numbered
 
 
 def read_config(run_dir: str | os.PathLike) -> dict[str, Any]:

@@ -10,15 +10,11 @@ For agent i, on a minibatch from the replay buffer D (``training/core/learner.py
 A time-limit truncation bootstraps from its true last observation; success and collision do not.
 No demonstrations, no pretraining.
 
-    python -m training.maddpg                 # the CPU default (see training/core/runner.py PRESETS)
+    python -m training.maddpg                 # the CPU default (training/core/config.py PRESETS)
     python -m training.maddpg --preset paper  # the paper's protocol (GPU)
 """
 
-from training.core.learner import Switches
-
-VARIANTS = {"maddpg": Switches(pretrain=0.0)}
-
 if __name__ == "__main__":
-    from training.core.cli import main
+    from training.cli import main
 
-    main(("maddpg",), __doc__, family=tuple(VARIANTS))
+    main(("maddpg",), __doc__)

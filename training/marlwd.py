@@ -14,11 +14,7 @@ the demonstrations are used.
     python -m training.marlwd
 """
 
-from training.core.learner import Switches
-
-VARIANTS = {"marlwd": Switches(pretrain=0.0, online_demo=1.0)}
-
 if __name__ == "__main__":
-    from training.core.cli import main
+    from training.cli import main
 
-    main(("marlwd",), __doc__, family=tuple(VARIANTS))
+    main(("marlwd",), __doc__)

@@ -9,9 +9,9 @@ import jax.numpy as jnp
 
 import mjflock
 from training.core import checkpoint
+from training.core.config import config_from_json, program_runs, stacked_forms
 from training.core.learner import Learner
-from training.core.runfolder import read_config
-from training.core.runner import check_arena, config_from_json, program_runs, run_arena, stacked_forms
+from training.core.runfolder import check_arena, read_config, run_arena
 
 
 def load_policy(run_dir, seed: int = 0, variant: str | None = None):

@@ -27,24 +27,7 @@ One variant beyond the paper, left out of ``training.compare``'s default set and
     python -m training.pwd --variants pwd pwd_no_bc pwd_no_rl pwd_no_overfitting --num-seeds 10
 """
 
-from training.core.learner import Switches
-
-_PWD = Switches(pretrain=1.0, pretrain_critic=1.0, pretrain_l2=1.0, pretrain_rl=1.0, pretrain_bc=1.0)
-
-VARIANTS = {
-    "pwd": _PWD,
-    "pwd_no_bc": _PWD.replace(pretrain_bc=0.0),
-    "pwd_no_rl": _PWD.replace(pretrain_rl=0.0),
-    "pwd_no_overfitting": _PWD.replace(pretrain_l2=0.0),
-}
-
-EXTENSIONS = {"pwd_online_bc": _PWD.replace(online_demo=1.0)}
-"""Variants that are not the paper's (``training.variants.PAPER`` holds those): trained only when named."""
-
-FAMILY = (*VARIANTS, *EXTENSIONS)
-"""What ``python -m training.pwd --variants`` accepts."""
-
 if __name__ == "__main__":
-    from training.core.cli import main
+    from training.cli import main
 
-    main(("pwd",), __doc__, family=FAMILY)
+    main(("pwd",), __doc__)

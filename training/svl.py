@@ -9,11 +9,7 @@ Before interaction, S_pretrain updates per agent of the actor alone on the demon
     python -m training.svl
 """
 
-from training.core.learner import Switches
-
-VARIANTS = {"svl": Switches(pretrain=1.0, pretrain_critic=0.0, pretrain_l2=0.0, pretrain_rl=0.0, pretrain_bc=1.0)}
-
 if __name__ == "__main__":
-    from training.core.cli import main
+    from training.cli import main
 
-    main(("svl",), __doc__, family=tuple(VARIANTS))
+    main(("svl",), __doc__)

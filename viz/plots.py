@@ -24,7 +24,6 @@ spans of training episodes first, then across seeds; a curve ends where its shor
 from __future__ import annotations
 
 import dataclasses
-import json
 from collections import defaultdict
 from pathlib import Path
 from typing import Annotated, Literal
@@ -40,7 +39,7 @@ from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.ticker import FixedLocator, FuncFormatter, MaxNLocator  # noqa: E402
 
 from training.core.outputs import OutputError, output_path  # noqa: E402
-from training.core.runfolder import RunFolderError, metrics_file, read_config, read_metrics_text  # noqa: E402
+from training.core.runfolder import RunFolderError, metrics_file, read_config, read_rows  # noqa: E402
 from training.core.stats import bootstrap_ci  # noqa: E402
 
 SCALES = {"eval/success_rate": "fifth-root", "eval/return": "symlog", "charts/success_rate": "fifth-root",
@@ -106,16 +105,10 @@ def load_runs(runs, kind: str = "eval") -> list[dict]:
                 raise NoRowsYet(f"run folder '{run}' has no metrics.jsonl; give folders that training wrote "
                                 "(each holds config.json and metrics.jsonl).")
             default_algo = read_config(run).get("algo") if (run / "config.json").is_file() else None
-            text = read_metrics_text(metrics)
+            numbered = read_rows(run)
         except RunFolderError as e:
             raise RunError(str(e)) from None
-        for number, line in enumerate(text.splitlines(), 1):
-            if not line.strip():
-                continue
-            try:
-                row = json.loads(line)
-            except json.JSONDecodeError:
-                raise RunError(f"{metrics}, line {number}, is not JSON; each line must be one JSON object.") from None
+        for number, row in numbered:
             if row.get("kind") != kind or (kind == "train" and row.get("phase", "online") != "online"):
                 continue
             row.setdefault("algo", default_algo)

@@ -44,6 +44,7 @@ from mjflock import rewards, sensors
 from mjflock.arena import geom_world_pos
 from mjflock.env import FlockEnv, Params, State, Step
 from mjflock.layout import Scene
+from mjflock.rollout import episodes
 
 APP_ID = "mjflock"
 """Application id of every written recording (ids starting ``rerun_example_`` would seed global RNGs)."""
@@ -282,11 +283,13 @@ def _terms(pos, readings, force, params: Params) -> dict[str, np.ndarray]:
 
 def simulate(env: FlockEnv, policy_fn: Callable[[jax.Array], jax.Array], key: jax.Array, num_episodes: int,
              params: Params | None = None) -> tuple[State, Step]:
-    """Run ``num_episodes`` episodes at once (jit, batched) for ``params.max_steps`` steps.
+    """Run ``num_episodes`` episodes at once (jit, batched) for ``params.max_steps`` steps, episode ``e`` from
+    ``env.reset(split(key, num_episodes)[e])`` as an evaluation from ``key`` plays them (``mjflock.rollout``).
 
-    ``policy_fn(obs (E, n, obs_size)) -> action (E, n, 2)`` must be traceable by JAX. An episode that ends
-    is frozen: its state no longer changes. Returns the states (leaves ``(T+1, E, ...)``, the reset first)
-    and the steps (``(T, E, ...)``); the compiled program is kept for the next call with the same arguments.
+    ``policy_fn(obs (E, n, obs_size)) -> action (E, n, 2)`` must be traceable by JAX (actions are clipped to
+    [-1, 1]). An episode that ends is frozen: its state no longer changes. Returns the states (leaves
+    ``(T+1, E, ...)``, the reset first) and the steps (``(T, E, ...)``); the compiled program is kept for the next
+    call with the same arguments.
     """
     params = env.default_params if params is None else params
     if num_episodes < 1:
@@ -298,17 +301,11 @@ def simulate(env: FlockEnv, policy_fn: Callable[[jax.Array], jax.Array], key: ja
 def _compiled(env: FlockEnv, policy_fn, num_episodes: int, num_steps: int):
     @jax.jit
     def run(key, params):
-        first = env.reset_batch(key, num_episodes, params)
+        def act(obs, carry, t):
+            return policy_fn(obs), carry
 
-        def body(carry, _):
-            state, done = carry
-            new, out = env.step_batch(state, policy_fn(state.obs), params)
-            freeze = lambda old, nxt: jnp.where(done.reshape(done.shape + (1,) * (old.ndim - 1)), old, nxt)  # noqa: E731
-            new = jax.tree.map(freeze, state, new)
-            return (new, done | out.terminated | out.truncated), (new, out)
-
-        carry = (first, jnp.zeros((num_episodes,), bool))
-        _, (states, outs) = jax.lax.scan(body, carry, length=num_steps)
+        first, _, (states, outs) = episodes(env, act, jax.random.split(key, num_episodes), params, num_steps,
+                                            keep=lambda state, action, nxt, out, alive: (nxt, out))
         states = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), first, states)
         return states, outs
 

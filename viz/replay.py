@@ -1,10 +1,12 @@
-"""Write episodes to a rerun ``.rrd`` file from the APF demonstrator, a demonstration dataset or a trained run.
+"""Write episodes of the APF demonstrator, a demonstration dataset or a trained run: a rerun ``.rrd`` recording, a
+``.png`` picture (one panel per episode) or a ``.gif`` animation (the first episode), by ``--out``'s suffix.
 
     python -m viz.replay --source apf --setting standard --episodes 3 --arena flocking --out x.rrd
     python -m viz.replay --source demos --path data/demos/flocking-standard-3000-s0-<sha>.npz --episodes 0 1 2
     python -m viz.replay --source run --path runs/<run_dir> [--seed 0]
+    python -m viz.replay --source apf --episodes 2 --out episode.png      # or episode.gif
 
-and prints the command that opens the file (``rerun x.rrd``). What each source shows:
+and prints the command that opens a recording (``rerun x.rrd``). What each source shows:
 
 * ``apf`` and ``run`` simulate fresh episodes (layouts drawn from ``--key``) with the APF setting or
   the trained policy of ``--seed`` (``training.policy.load_policy``): everything of
@@ -58,7 +60,8 @@ class Args:
     layouts: bool = True
     """demos: draw each episode's layout again from the dataset's seed and show it in the arena's frame."""
     out: Path = Path("replay.rrd")
-    """The .rrd file to write."""
+    """The file to write: .rrd (a rerun recording), .png (a picture of every episode at its end) or .gif (the first
+    episode, step by step)."""
     overwrite: bool = False
     """Replace --out if it exists (otherwise an existing file is refused)."""
 
@@ -79,24 +82,24 @@ def _need_path(args: Args) -> Path:
     return args.path
 
 
-def replay_apf(args: Args) -> Path:
-    """Simulate ``--episodes`` episodes of the APF setting and write them."""
+def replay_apf(args: Args) -> tuple[mjflock.FlockEnv, record.Trajectory]:
+    """Simulate ``--episodes`` episodes of the APF setting."""
     from training import apf
 
     count, config = _count(args), apf.preset(args.setting).validate()
     env = mjflock.make(args.arena or "flocking")
     ray_angle = jax.numpy.asarray(env.arena.ray_angle, jax.numpy.float32)
-    return record.record_policy(env, lambda obs: apf.apf_action(config, obs, ray_angle), jax.random.PRNGKey(args.key),
-                                count, args.out)
+    return env, record.rollout(env, lambda obs: apf.apf_action(config, obs, ray_angle), jax.random.PRNGKey(args.key),
+                               count)
 
 
-def replay_run(args: Args) -> Path:
-    """Simulate ``--episodes`` episodes of the run's trained policy (seed ``--seed``) and write them."""
+def replay_run(args: Args) -> tuple[mjflock.FlockEnv, record.Trajectory]:
+    """Simulate ``--episodes`` episodes of the run's trained policy (seed ``--seed``)."""
     count, path = _count(args), _need_path(args)
     from training.policy import load_policy
 
     env, policy_fn = load_policy(path, seed=args.seed)
-    return record.record_policy(env, policy_fn, jax.random.PRNGKey(args.key), count, args.out)
+    return env, record.rollout(env, policy_fn, jax.random.PRNGKey(args.key), count)
 
 
 def _file_arena(path: Path) -> str:
@@ -138,8 +141,8 @@ def demos_trajectory(env: mjflock.FlockEnv, demos, episodes, layouts: bool = Tru
                                frame="world")
 
 
-def replay_demos(args: Args) -> Path:
-    """Write the chosen episodes of a demonstration file (see :func:`demos_trajectory`)."""
+def replay_demos(args: Args) -> tuple[mjflock.FlockEnv, record.Trajectory]:
+    """The chosen episodes of a demonstration file (see :func:`demos_trajectory`)."""
     from training.demos import load_demos
 
     path = _need_path(args)
@@ -152,7 +155,7 @@ def replay_demos(args: Args) -> Path:
     if any(not 0 <= e < held for e in episodes):
         raise ReplayError(f"--episodes {' '.join(map(str, episodes))}: {path} holds episodes 0 to {held - 1}; choose "
                           "among them.")
-    return record.record_rollout(env, demos_trajectory(env, demos, episodes, args.layouts), args.out)
+    return env, demos_trajectory(env, demos, episodes, args.layouts)
 
 
 _APPLIES = {"apf": {"episodes", "arena", "setting", "key"}, "demos": {"episodes", "arena", "path", "layouts"},
@@ -168,9 +171,17 @@ def main(args: Args) -> Path:
     if unused:
         raise ReplayError(f"--{unused[0]} does not apply to --source {args.source} (it reads "
                           f"{', '.join('--' + a for a in sorted(_APPLIES[args.source]))}); leave it out.")
-    args = dataclasses.replace(args, out=output_path(args.out, args.overwrite, (".rrd",)))
-    out = {"apf": replay_apf, "demos": replay_demos, "run": replay_run}[args.source](args)
-    print(f"wrote {out}; open it with:\n  rerun {out}")
+    args = dataclasses.replace(args, out=output_path(args.out, args.overwrite, (".rrd", ".png", ".gif")))
+    env, traj = {"apf": replay_apf, "demos": replay_demos, "run": replay_run}[args.source](args)
+    suffix = args.out.suffix.lower()
+    if suffix == ".rrd":
+        out = record.record_rollout(env, traj, args.out)
+        print(f"wrote {out}; open it with:\n  rerun {out}")
+        return out
+    from viz import frames
+
+    out = frames.picture(env, traj, args.out) if suffix == ".png" else frames.animation(env, traj, args.out)
+    print(f"wrote {out}")
     return out
 
 

@@ -25,7 +25,7 @@ def rows(default, first, conc, both, agreement=None):
 
 def test_the_fastest_row_wins_and_maps_to_both_commands_options():
     assert pick.pick(rows(200, 190, 180, 120)) == BOTH
-    assert pick.options(BOTH) == (["--learner.sample-first", "--gpu-scheduling", "CONCURRENT"],
+    assert pick.options(BOTH) == (["--learner.sample-first", "--xla.scheduling", "CONCURRENT"],
                                   ["--sample-first", "--gpu-scheduling", "CONCURRENT"])
     assert pick.pick(rows(200, 150, 180, 170)) == FIRST
     assert pick.options(FIRST) == (["--learner.sample-first"], ["--sample-first"])
@@ -64,7 +64,7 @@ def test_a_row_without_the_dot_merger_maps_to_its_flags_and_may_round_further():
     table = rows(200, 190, 180, 150) + [{"what": UNMERGED, "runs": 1, "us": 100}]
     table[-3]["agreement"] = {CONC: 0.0, BOTH: 0.0, UNMERGED: 0.01}  # beyond AGREEMENT, within the unmerged bound
     assert pick.pick(table) == UNMERGED
-    assert pick.options(UNMERGED) == (["--learner.sample-first", "--gpu-scheduling", "CONCURRENT", "--no-gpu-dot-merger"],
+    assert pick.options(UNMERGED) == (["--learner.sample-first", "--xla.scheduling", "CONCURRENT", "--xla.no-dot-merger"],
                                       ["--sample-first", "--gpu-scheduling", "CONCURRENT", "--no-dot-merger"])
     table[-3]["agreement"][UNMERGED] = 0.5  # a kernel run out of order
     assert pick.pick(table) == BOTH

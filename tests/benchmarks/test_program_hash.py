@@ -17,7 +17,7 @@ def run(*args):
 @pytest.mark.slow  # two processes that import JAX and lower the paper preset's chunks: about 50 s on the 2-core CPU
 def test_the_hash_follows_the_program_and_nonsense_is_refused(tmp_path):
     # This tree beside itself with the warm-up on: only the online chunk differs (3 iterations: quick to lower).
-    plain, warm = run("--iterations", "3"), run("--iterations", "3", "--learner", '{"critic_warmup": 5}')
+    plain, warm = run("--iterations", "3"), run("--iterations", "3", "--learner", '{"learning_starts": 5}')
     assert plain.returncode == warm.returncode == 0, (plain.stderr + warm.stderr)[-2000:]
     (a,), (b,) = [[line.split(" | ")[1:3] for line in p.stdout.splitlines() if line.startswith("| this tree")]
                   for p in (plain, warm)]

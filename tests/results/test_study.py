@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from training.core.runner import PAPER_FORM
+from training.core.config import PAPER_FORM
 
 ROOT = Path(__file__).resolve().parents[2]
 

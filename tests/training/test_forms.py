@@ -3,6 +3,7 @@ says and nothing else, traced forms compute what static ones do, and a sweep's r
 
 import dataclasses
 import json
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -11,9 +12,7 @@ import pytest
 
 from mjflock.env import action_from_force, force_vector
 from training.core import buffer as rb
-from training.core.learner import FORM_FIELDS, Form, Learner, LearnerConfig
-from training.core.networks import cartesian_head, polar_head
-from training.core.runner import (
+from training.core.config import (
     PRESETS,
     RunConfig,
     config_from_json,
@@ -22,6 +21,9 @@ from training.core.runner import (
     stacked_forms,
     sweep_configs,
 )
+from training.core.interact import evaluate, noise_std, online_chunk, perturbation
+from training.core.learner import FORM_FIELDS, Form, Learner, LearnerConfig
+from training.core.networks import cartesian_head, polar_head
 from training.variants import VARIANTS
 
 SMALL = LearnerConfig(hidden=(8,), buffer_size=64, batch_size=16, learning_starts=16)
@@ -70,17 +72,17 @@ def test_ou_noise_follows_its_recursion_and_gaussian_noise_has_no_state(env):
     x = jnp.zeros((2, env.num_agents, 2))
     for e in eps:  # x <- x - theta x + sigma eps, by hand
         want = 0.75 * x + 0.5 * e
-        noise, x = ou.perturbation(ou.form, e, x, std=99.0)
+        noise, x = perturbation(ou.form, e, x, std=99.0)
         np.testing.assert_allclose(noise, want, rtol=1e-6)
         np.testing.assert_allclose(x, want, rtol=1e-6)
     state = jnp.ones((2, env.num_agents, 2))
-    noise, after = gauss.perturbation(gauss.form, eps[0], state, std=0.2)
+    noise, after = perturbation(gauss.form, eps[0], state, std=0.2)
     np.testing.assert_allclose(noise, 0.2 * eps[0], rtol=1e-6)
     assert after is state  # no process to carry: the state is left as it was
     # Traced, a Gaussian form still carries a state of one shape, and its noise is the same.
-    traced_noise, _ = gauss.perturbation(_traced(gauss.form), eps[0], state, std=0.2)
+    traced_noise, _ = perturbation(_traced(gauss.form), eps[0], state, std=0.2)
     np.testing.assert_allclose(traced_noise, noise, rtol=1e-6)
-    assert Learner.noise_std(None, Form.of(dataclasses.replace(SMALL, noise_end=0.3)), 500, 1000) == pytest.approx(0.3)
+    assert noise_std(Form.of(dataclasses.replace(SMALL, noise_end=0.3)), 500, 1000) == pytest.approx(0.3)
 
 
 def test_ou_state_restarts_at_every_episode_start(env):
@@ -88,7 +90,7 @@ def test_ou_state_restarts_at_every_episode_start(env):
     cfg = dataclasses.replace(SMALL, noise="ou", num_envs=4, learning_starts=10**6)  # no updates: only acting
     learner = Learner(env, cfg, params=env.default_params.replace(max_steps=3))  # episodes of at most 3 steps
     ts = jax.jit(learner.init)(jax.random.PRNGKey(0), VARIANTS["maddpg"])
-    chunk = jax.jit(learner.online_chunk, static_argnums=2)
+    chunk = jax.jit(partial(online_chunk, learner), static_argnums=2)
     seen_running = False
     for _ in range(4):
         before = int(ts.episodes)
@@ -109,8 +111,8 @@ def test_traced_forms_compute_what_static_ones_do(env):
         rows = jax.tree.map(lambda x: jax.random.uniform(jax.random.PRNGKey(2), (16,) + x.shape).astype(x.dtype),
                             traced.example)
         ts = ts.replace(buffer=rb.add(ts.buffer, rows))
-        a, _ = jax.jit(static.online_chunk, static_argnums=2)(ts, None, 3, 10**9)
-        b, _ = jax.jit(traced.online_chunk, static_argnums=2)(ts, None, 3, 10**9)
+        a, _ = jax.jit(partial(online_chunk, static), static_argnums=2)(ts, None, 3, 10**9)
+        b, _ = jax.jit(partial(online_chunk, traced), static_argnums=2)(ts, None, 3, 10**9)
         assert int(a.nets.updates) == int(b.nets.updates) == 3
         for x, y in zip(jax.tree.leaves(a.nets), jax.tree.leaves(b.nets), strict=True):
             np.testing.assert_allclose(x, y, rtol=2e-5, atol=2e-6)
@@ -121,12 +123,12 @@ def test_evaluation_noise_plays_the_training_noise_only_when_asked(env):
     loud = Learner(env, dataclasses.replace(SMALL, eval_noise="exploring", noise_start=1.0, noise_end=1.0))
     ts = jax.jit(quiet.init)(jax.random.PRNGKey(0), VARIANTS["maddpg"])
     key = jax.random.PRNGKey(5)
-    evaluate = jax.jit(lambda learner, ts: learner.evaluate(ts, key, 8, 100), static_argnums=0)
-    a, b = evaluate(quiet, ts), evaluate(loud, ts.replace(form=loud.form))
+    play = jax.jit(lambda learner, ts: evaluate(learner, ts, key, 8, 100), static_argnums=0)
+    a, b = play(quiet, ts), play(loud, ts.replace(form=loud.form))
     assert float(a["force"]) != pytest.approx(float(b["force"]), rel=1e-3)  # noise moves the agents
     # noise-free is the actor's own rollout, traced or not
     traced = Learner(env, SMALL, traced_form=True)
-    c = jax.jit(lambda ts: traced.evaluate(ts, key, 8, 100))(ts.replace(form=_traced(quiet.form)))
+    c = jax.jit(lambda ts: evaluate(traced, ts, key, 8, 100))(ts.replace(form=_traced(quiet.form)))
     for m in a:
         assert float(c[m]) == pytest.approx(float(a[m]), rel=1e-5, abs=1e-6)
 

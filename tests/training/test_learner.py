@@ -2,17 +2,18 @@
 minibatches come from."""
 
 
-import dataclasses
+from functools import partial
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from benchmarks.hlo import NOT_KERNELS, computations, copies_with_dim, has_dim, instruction, main_loop_body
 from training.core import buffer as rb
 from training.core import losses
-from training.core.hlo import NOT_KERNELS, computations, copies_with_dim, has_dim, instruction, main_loop_body
-from training.core.learner import Form, Learner, LearnerConfig
+from training.core.interact import noise_std, online_chunk
+from training.core.learner import Form, Learner, LearnerConfig, ProbeConfig
 from training.variants import VARIANTS, stacked
 
 CAPACITY = 3_001  # a size no other array of the program has
@@ -30,7 +31,8 @@ def test_online_chunk_writes_the_buffer_in_place(env, num_envs, updates, sample_
     switches = stacked(names)
     ts = jax.eval_shape(jax.vmap(learner.init), jax.vmap(jax.random.PRNGKey)(jnp.arange(2)), switches)
     demos = rb.from_arrays(jax.tree.map(lambda x: jnp.zeros((50,) + x.shape, x.dtype), learner.example))
-    chunk = jax.jit(jax.vmap(learner.online_chunk, in_axes=(0, None, None, None)), static_argnums=2, donate_argnums=0)
+    chunk = jax.jit(jax.vmap(partial(online_chunk, learner), in_axes=(0, None, None, None)), static_argnums=2,
+                    donate_argnums=0)
     hlo = chunk.lower(ts, demos, ITERATIONS, 10**9).compile().as_text()
     copies = copies_with_dim(hlo, CAPACITY)
     assert not copies, copies[:3]
@@ -41,7 +43,7 @@ def test_online_chunk_writes_the_buffer_in_place(env, num_envs, updates, sample_
               if (i := instruction(line)) and i[2] not in NOT_KERNELS and capacity.search(i[1])]
     assert len(writes) == 1, writes
     # Nothing in the loop body is shaped by the chunk's length: no statistic is stacked per iteration (at
-    # 771687c, 11 such writes per iteration; learner.online_chunk carries sums instead).
+    # 771687c, 11 such writes per iteration; partial(online_chunk, learner) carries sums instead).
     sized = has_dim(ITERATIONS)
     stacked_out = [line for line in comps[main_loop_body(comps, CAPACITY)]
                    if (i := instruction(line)) and i[2] not in NOT_KERNELS and sized.search(i[1])]
@@ -68,7 +70,7 @@ def test_sample_first_leaves_the_new_transition_out_of_its_own_update(env, sampl
     rows = jax.tree.map(lambda x: jax.random.uniform(k, (16,) + x.shape).astype(x.dtype), learner.example)
     ts = ts.replace(buffer=rb.add(ts.buffer, rows))
     other = ts.replace(env_state=env.reset_batch(jax.random.PRNGKey(7), cfg.num_envs))
-    chunk = jax.jit(learner.online_chunk, static_argnums=2)
+    chunk = jax.jit(partial(online_chunk, learner), static_argnums=2)
     a, _ = chunk(ts, None, 1, 10**9)
     b, _ = chunk(other, None, 1, 10**9)
     assert int(a.nets.updates) == int(b.nets.updates) == 1
@@ -81,7 +83,7 @@ def test_online_chunk_statistics_add_up(env):
     cfg = LearnerConfig(hidden=(8,), buffer_size=500, num_envs=8, learning_starts=100)
     learner = Learner(env, cfg)
     ts = jax.jit(learner.init)(jax.random.PRNGKey(3), VARIANTS["maddpg"])
-    chunk = jax.jit(learner.online_chunk, static_argnums=2)
+    chunk = jax.jit(partial(online_chunk, learner), static_argnums=2)
     after, met = chunk(ts, None, 40, 10**9)
     ended = int(after.episodes - ts.episodes)
     assert ended > 0  # random forces end some of 8 envs' episodes in 40 steps (collisions)
@@ -200,7 +202,7 @@ def test_marlwd_filters_its_demonstrations_and_pools_them_into_the_td_loss(env):
 
 def test_exploration_noise_decays_linearly_in_episodes():
     form = Form.of(LearnerConfig(noise_start=0.3, noise_end=0.05))
-    std = [float(Learner.noise_std(None, form, e, 1000)) for e in (0, 250, 1000, 5000)]  # reads only the form
+    std = [float(noise_std(form, e, 1000)) for e in (0, 250, 1000, 5000)]
     assert std == pytest.approx([0.3, 0.2375, 0.05, 0.05])
 
 
@@ -219,15 +221,15 @@ def test_with_action_is_a_slice_update_written_as_a_select(env):
 def test_critic_warmup_holds_the_actors_for_its_first_online_updates(env):
     """With ``critic_warmup`` 3 after 5 pretraining updates, the first three online updates train the critics
     only; the fourth moves the actors too (without a warm-up the first does: the other tests' chunks)."""
-    cfg = LearnerConfig(hidden=(8,), buffer_size=64, batch_size=16, learning_starts=16, critic_warmup=3)
-    learner = Learner(env, cfg)
+    cfg = LearnerConfig(hidden=(8,), buffer_size=64, batch_size=16, learning_starts=16)
+    learner = Learner(env, cfg, probe=ProbeConfig(critic_warmup=3))
     ts = jax.jit(learner.init)(jax.random.PRNGKey(0), VARIANTS["pwd"])
     rows = jax.tree.map(lambda x: jax.random.uniform(jax.random.PRNGKey(2), (16,) + x.shape).astype(x.dtype),
                         learner.example)
     ts = ts.replace(buffer=rb.add(ts.buffer, rows), pretrain_steps=jnp.int32(5),
                     nets=ts.nets.replace(updates=jnp.int32(5)))  # as if pretraining had made 5 updates
     start = ts.nets
-    chunk = jax.jit(learner.online_chunk, static_argnums=2)
+    chunk = jax.jit(partial(online_chunk, learner), static_argnums=2)
     for i in range(4):
         ts, _ = chunk(ts, None, 1, 10**9)
         assert int(ts.nets.updates) == 6 + i  # the critics learn at every iteration
@@ -249,7 +251,7 @@ def test_start_online_zeroes_adam_only_when_asked(env):
     trained, _ = jax.jit(learner.pretrain_chunk, static_argnums=2)(ts, demos, 3)
     assert int(trained.nets.actor_opt[0].count[0]) == 3
     assert learner.start_online(trained) is trained
-    fresh = Learner(env, dataclasses.replace(cfg, online_fresh_optimizer=True)).start_online(trained)
+    fresh = Learner(env, cfg, probe=ProbeConfig(online_fresh_optimizer=True)).start_online(trained)
     assert _same(fresh.nets.actor, trained.nets.actor) and _same(fresh.nets.critic, trained.nets.critic)
     vinit = jax.vmap(learner.opt.init)
     nets = trained.nets

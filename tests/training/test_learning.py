@@ -1,8 +1,11 @@
 """The learning check: pretraining alone on the standard demonstrations (about 2 minutes on the 2-core CPU)."""
 
+from functools import partial
+
 import jax
 
 import mjflock
+from training.core.interact import evaluate
 from training.core.learner import Learner, LearnerConfig
 from training.demos import generate_demos
 from training.variants import VARIANTS
@@ -25,5 +28,5 @@ def test_pretraining_on_standard_demonstrations_reaches_0_6_success():
     ts = learner.init(jax.random.PRNGKey(0), VARIANTS["pwd"])
     ts, metrics = jax.jit(learner.pretrain_chunk, static_argnums=2)(ts, demos.buffer(), PRETRAIN_UPDATES)
     assert int(ts.pretrain_steps) == PRETRAIN_UPDATES
-    result = jax.jit(learner.evaluate, static_argnums=2)(ts, jax.random.PRNGKey(2027), 1000)
+    result = jax.jit(partial(evaluate, learner), static_argnums=2)(ts, jax.random.PRNGKey(2027), 1000)
     assert float(result["success_rate"]) >= 0.6, f"success {float(result['success_rate']):.3f} after pretraining"

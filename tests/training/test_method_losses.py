@@ -17,6 +17,7 @@ q_pi = Q_i(o, a with a_i):
 """
 
 import dataclasses
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -25,6 +26,7 @@ import pytest
 
 from mjflock.env import force_vector
 from training.core import buffer as rb
+from training.core.interact import online_chunk
 from training.core.learner import Learner, LearnerConfig
 from training.variants import VARIANTS
 
@@ -116,7 +118,7 @@ def test_more_updates_per_iteration_are_that_many_updates_in_a_row(env):
     rows = jax.tree.map(lambda x: jax.random.uniform(jax.random.PRNGKey(3), (16,) + x.shape).astype(x.dtype),
                         learner.example)
     ts = ts.replace(buffer=rb.add(ts.buffer, rows))
-    after, _ = jax.jit(learner.online_chunk, static_argnums=2)(ts, None, 1, 10**9)
+    after, _ = jax.jit(partial(online_chunk, learner), static_argnums=2)(ts, None, 1, 10**9)
     assert int(after.nets.updates) == 3
     # The same updates by hand: the chunk's key schedule, its minibatches gathered from the buffer with the new
     # transition appended (the paper's store-first order), then three updates in turn.
@@ -134,5 +136,5 @@ def test_more_updates_per_iteration_are_that_many_updates_in_a_row(env):
     for x, y in zip(jax.tree.leaves(nets), jax.tree.leaves(after.nets), strict=True):
         np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
     one = Learner(env, dataclasses.replace(cfg, updates_per_iteration=1))
-    single, _ = jax.jit(one.online_chunk, static_argnums=2)(ts, None, 1, 10**9)
+    single, _ = jax.jit(partial(online_chunk, one), static_argnums=2)(ts, None, 1, 10**9)
     assert int(single.nets.updates) == 1

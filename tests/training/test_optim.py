@@ -7,9 +7,9 @@ import numpy as np
 import optax
 import pytest
 
+from benchmarks.hlo import copies_with_dim
 from training.core import buffer as rb
 from training.core import optim
-from training.core.hlo import copies_with_dim
 from training.core.learner import Learner, LearnerConfig
 from training.variants import VARIANTS
 

@@ -11,13 +11,14 @@ import pytest
 SCRIPT = textwrap.dedent("""
     import dataclasses, json, sys
     import jax
-    from training.core.runner import PRESETS, Program, RunConfig
+    from training.cli import program as make_program
+    from training.core.config import PRESETS, RunConfig
     protocol, learner = PRESETS["smoke"]
     protocol = dataclasses.replace(protocol, demo_path=sys.argv[1] + "/demos.npz")
     cfg = RunConfig(preset="smoke", variants=("maddpg", "pwd"), num_seeds=2, protocol=protocol, learner=learner,
                     run_dir=sys.argv[1] + "/single")
-    single = Program(cfg).run()
-    sharded_program = Program(dataclasses.replace(cfg, shard=True, run_dir=sys.argv[1] + "/sharded"))
+    single = make_program(cfg).run()
+    sharded_program = make_program(dataclasses.replace(cfg, shard=True, run_dir=sys.argv[1] + "/sharded"))
     leaf = jax.tree.leaves(sharded_program.programs.init(jax.numpy.zeros((4, 2), jax.numpy.uint32),
                                                   sharded_program.switches))[0]
     sharded = sharded_program.run()

@@ -12,8 +12,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from training.core import checkpoint
-from training.core.runner import PRESETS, Program, RunConfig
+from training.cli import program as make_program
+from training.cli import train
+from training.core import checkpoint, runfolder
+from training.core.config import PRESETS, RunConfig
 from training.variants import VARIANTS
 
 
@@ -23,13 +25,13 @@ def program(tmp_path_factory):
     demo = tmp_path_factory.mktemp("demos") / "demos.npz"
     cfg = RunConfig(preset="smoke", variants=tuple(VARIANTS), protocol=dataclasses.replace(protocol, demo_path=str(demo)),
                     learner=learner, run_dir=str(tmp_path_factory.mktemp("unused")))
-    return Program(cfg)
+    return make_program(cfg)
 
 
 @pytest.fixture(scope="module")
 def uninterrupted(program, tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("full") / "run"
-    return program.with_changes(run_dir=str(run_dir)).run(), run_dir
+    return train(program.with_changes(run_dir=str(run_dir))), run_dir
 
 
 def test_every_method_runs_and_evaluates(program, uninterrupted):
@@ -73,7 +75,7 @@ def test_pretraining_changes_only_the_networks_it_should(program, uninterrupted)
         assert pre[v] == (40 if s.pretrain > 0 else 0)
     start = program.initial_state()
     before = jax.tree.map(lambda x: np.asarray(x).copy(), start.nets)  # the chunk donates its input
-    after, _ = program.programs.pretrain(start, program._demos(), 20)
+    after, _ = program.programs.pretrain(start, program.make_demos(program.env, program.cfg.protocol), 20)
     for r, run in enumerate(program.runs):
         s = VARIANTS[run.variant]
         actor_moves = s.pretrain > 0 and (s.pretrain_rl > 0 or s.pretrain_bc > 0)
@@ -146,7 +148,7 @@ def _checkpointed(program, run_dir):
 
 
 def test_online_fresh_optimizer_starts_adam_over_after_pretraining(program, tmp_path):
-    """With ``--learner.online-fresh-optimizer`` the runs' Adam step counts, read from the checkpoint, are their
+    """With ``--probe.online-fresh-optimizer`` the runs' Adam step counts, read from the checkpoint, are their
     online updates alone; without it (the paper's way), they count the 40 pretraining updates too."""
     import copy
 
@@ -159,7 +161,7 @@ def test_online_fresh_optimizer_starts_adam_over_after_pretraining(program, tmp_
 
     fresh = copy.copy(program)
     fresh.learner = copy.copy(program.learner)  # start_online reads the config; the compiled chunks are shared
-    fresh.learner.cfg = dataclasses.replace(program.learner.cfg, online_fresh_optimizer=True)
+    fresh.learner.probe = dataclasses.replace(program.learner.probe, online_fresh_optimizer=True)
     actor, critic, updates, pre = counts(fresh, tmp_path / "fresh")
     assert pre.max() == 40 and np.all(updates > pre)  # pretrained runs made online updates since
     np.testing.assert_array_equal(actor, updates - pre)
@@ -205,7 +207,7 @@ def test_a_signal_stops_the_run_at_the_chunk_boundary_with_a_checkpoint(program,
 
 def test_stop_after_seconds_stops_before_a_chunk_that_would_end_past_the_limit():
     """The deadline judges the next chunk by the last one, and not by a phase's first (its compile)."""
-    from training.core.runner import _Deadline
+    from training.core.stopping import Deadline as _Deadline
 
     now = [100.0]
     d = _Deadline(60.0, start=100.0, clock=lambda: now[0])
@@ -230,7 +232,7 @@ def test_resume_before_the_first_checkpoint_starts_the_run_over(program, uninter
     """A command killed before its first checkpoint leaves config.json and some rows; --resume starts it over."""
     full, full_dir = uninterrupted
     run_dir = tmp_path / "early"
-    program.with_changes(run_dir=str(run_dir))._make_folder(run_dir)
+    runfolder.make_folder(run_dir, program.with_changes(run_dir=str(run_dir))._record())
     (run_dir / "metrics.jsonl").write_text('{"kind": "train", "phase": "pretrain"}\n')
     out = program.with_changes(run_dir=str(run_dir), resume=True).run()
     assert "has no checkpoint yet; starting the run from its beginning" in capsys.readouterr().err
@@ -263,7 +265,7 @@ def test_tensorboard_option_and_every_evaluation_on_the_same_episodes(program, u
         return program.programs.evaluate(ts, key, num_episodes, total_episodes)
 
     second.programs = second.programs._replace(evaluate=evaluate)
-    second.run()
+    train(second)
     assert any((tmp_path / "tb" / "tensorboard").rglob("events.out.tfevents.*"))
     points = {json.loads(line).get("point") for line in (tmp_path / "tb" / "metrics.jsonl").read_text().splitlines()}
     assert len(keys) >= 3 and {"pretrain", "episodes_12", "final"} <= points
@@ -325,7 +327,8 @@ def test_truncated_episodes_bootstrap_from_their_last_observation(program):
     # Start every env at step 99 so that the first online iteration truncates all that do not terminate.
     ts = program.initial_state()
     ts = ts.replace(env_state=ts.env_state.replace(t=jnp.full_like(ts.env_state.t, 99)))
-    ts, _ = program.programs.online(ts, program._demos(), program.cfg.protocol.chunk_online, program.cfg.protocol.episodes)
+    demos = program.make_demos(program.env, program.cfg.protocol)
+    ts, _ = program.programs.online(ts, demos, program.cfg.protocol.chunk_online, program.cfg.protocol.episodes)
     data = jax.device_get(ts.buffer.data)
     first = slice(0, program.cfg.learner.num_envs)  # the rows of the first iteration
     trunc, term = data.truncated[:, first], data.terminated[:, first]
@@ -342,7 +345,7 @@ def test_truncated_episodes_bootstrap_from_their_last_observation(program):
     (["--protocol.episodes", "0"], "invalid protocol (the --protocol.* options): episodes must be at least 1."),
     (["--num-seeds", "0"], "num_seeds (--num-seeds) must be at least 1."),
     (["--preset", "huge"], "unknown --preset"),
-    (["--gpu-scheduling", "BOGUS"], "--gpu-scheduling"),
+    (["--xla.scheduling", "BOGUS"], "--xla.scheduling"),
 ])
 def test_cli_refuses_nonsense(args, message):
     p = subprocess.run([sys.executable, "-m", "training.pwd", *args], capture_output=True, text=True, timeout=120)
@@ -352,7 +355,7 @@ def test_cli_refuses_nonsense(args, message):
 
 def test_gpu_scheduling_reaches_the_compiler():
     """XLA itself refuses a mode it does not know: the option is passed to it, not dropped (a CPU keeps the field)."""
-    from training.core.runner import compiler_options
+    from training.core.xla import compiler_options
 
     assert compiler_options("default") is None
     assert int(jax.jit(lambda x: x + 1, compiler_options=compiler_options("CONCURRENT"))(1)) == 2
@@ -362,25 +365,25 @@ def test_gpu_scheduling_reaches_the_compiler():
 
 def test_an_entry_point_trains_its_own_methods_and_points_elsewhere_for_others():
     """``python -m training.maddpg --variants pwd`` used to train PwD-MARL under MADDPG's name."""
-    from training import maddpg, pwd
-    from training.core.cli import parse
+    from training.cli import parse
+    from training.variants import FAMILIES
 
-    family = pwd.FAMILY
+    family = FAMILIES["training.pwd"]
     assert parse(("pwd",), ["--preset", "smoke", "--variants", "pwd", "pwd_no_bc", "pwd_online_bc"],
                  family=family).variants == ("pwd", "pwd_no_bc", "pwd_online_bc")
     with pytest.raises(SystemExit, match="trains maddpg; to train pwd .*training.compare --variants pwd"):
-        parse(("maddpg",), ["--preset", "smoke", "--variants", "pwd"], family=tuple(maddpg.VARIANTS))
+        parse(("maddpg",), ["--preset", "smoke", "--variants", "pwd"], family=FAMILIES["training.maddpg"])
     with pytest.raises(SystemExit, match="unknown variant"):  # a typo is named as one, not sent elsewhere
         parse(("pwd",), ["--preset", "smoke", "--variants", "pdw"], family=family)
     assert parse(("pwd",), ["--preset", "smoke", "--variants", "pwd", "maddpg"]).variants == ("pwd", "maddpg")
 
 
 def test_no_gpu_dot_merger_reaches_the_compiler_options():
-    from training.core.cli import parse
-    from training.core.runner import compiler_options
+    from training.cli import parse
+    from training.core.xla import compiler_options
 
-    assert parse(("pwd",), ["--preset", "smoke"]).gpu_dot_merger
-    assert not parse(("pwd",), ["--preset", "smoke", "--no-gpu-dot-merger"]).gpu_dot_merger
+    assert parse(("pwd",), ["--preset", "smoke"]).xla.dot_merger
+    assert not parse(("pwd",), ["--preset", "smoke", "--xla.no-dot-merger"]).xla.dot_merger
     both = compiler_options("CONCURRENT", dot_merger=False)
     assert both == {"xla_gpu_command_buffer_scheduling_mode": "CONCURRENT", "xla_gpu_dot_merger_threshold_mb": 0}
     assert compiler_options("default", dot_merger=False) == {"xla_gpu_dot_merger_threshold_mb": 0}
@@ -393,8 +396,9 @@ def test_presets_set_the_update_order_the_same_on_every_backend_and_paper_is_the
     """The update order is a preset's value, recorded in config.json, whatever JAX's backend: 'tuned' draws the
     minibatches first (the GPU's fast order), 'paper' and 'cpu' store first as Algorithm 1 does; 'paper' has the
     paper's form (raw inputs, polar head, OU noise, noise-free evaluation), the others ours."""
-    from training.core.cli import parse
-    from training.core.runner import PAPER_FORM, compiler_options
+    from training.cli import parse
+    from training.core.config import PAPER_FORM
+    from training.core.xla import compiler_options
 
     paper, tuned, cpu = (parse(("pwd",), ["--preset", p]) for p in ("paper", "tuned", "cpu"))
     assert (paper.learner.sample_first, tuned.learner.sample_first, cpu.learner.sample_first) == (False, True, False)
@@ -405,11 +409,11 @@ def test_presets_set_the_update_order_the_same_on_every_backend_and_paper_is_the
                                                                                               "gaussian")
     assert dataclasses.replace(tuned, preset="paper", learner=dataclasses.replace(
         tuned.learner, **PAPER_FORM)) == paper  # the two presets differ in their form alone
-    assert paper.gpu_scheduling == "CONCURRENT"
-    assert compiler_options(paper.gpu_scheduling, paper.gpu_dot_merger) == {
+    assert paper.xla.scheduling == "CONCURRENT"
+    assert compiler_options(paper.xla.scheduling, paper.xla.dot_merger) == {
         "xla_gpu_command_buffer_scheduling_mode": "CONCURRENT"}
     assert parse(("pwd",), ["--preset", "paper", "--learner.sample-first"]).learner.sample_first
-    assert parse(("pwd",), ["--preset", "paper", "--gpu-scheduling", "default"]).gpu_scheduling == "default"
+    assert parse(("pwd",), ["--preset", "paper", "--xla.scheduling", "default"]).xla.scheduling == "default"
 
 
 def test_cli_help_documents_options():
@@ -468,8 +472,8 @@ def test_a_relative_arena_path_is_found_from_another_folder_or_named_with_the_fi
                                                                                 monkeypatch, capsys):
     import shutil
 
-    from training.core.cli import parse
-    from training.core.runner import run_arena
+    from training.cli import parse
+    from training.core.runfolder import run_arena
 
     _, run_dir = uninterrupted
     recorded = json.loads((run_dir / "config.json").read_text())["arena_path"]
@@ -497,7 +501,7 @@ def test_a_relative_arena_path_is_found_from_another_folder_or_named_with_the_fi
 
 
 def test_resume_says_which_flags_its_config_overrides(tmp_path, capsys):
-    from training.core.cli import parse
+    from training.cli import parse
 
     run_dir = tmp_path / "run"
     run_dir.mkdir()
@@ -513,7 +517,7 @@ def test_resume_says_which_flags_its_config_overrides(tmp_path, capsys):
 
 
 def test_resume_refuses_a_broken_config_json_and_a_file_as_run_folder_in_one_sentence(program, tmp_path):
-    from training.core.cli import parse
+    from training.cli import parse
 
     run_dir = tmp_path / "run"
     run_dir.mkdir()
@@ -540,11 +544,9 @@ def test_resume_refuses_a_broken_config_json_and_a_file_as_run_folder_in_one_sen
 def test_a_diverged_run_leaves_its_metric_empty_and_the_others_summarized(program, tmp_path, capsys):
     from training.core.evaluate import METRICS
 
-    p = program.with_changes(run_dir=str(tmp_path))
-    p.run_dir = tmp_path
     rows = [{"algo": "pwd", "point": "final", "seed": s, "episodes": 24}
             | {f"eval/{m}": None if (s, m) == (1, "return") else 0.25 * (s + 1) for m in METRICS} for s in (0, 1)]
-    out = p.summarize(rows)
+    out = runfolder.summarize(tmp_path, rows)
     (entry,) = out["entries"]
     assert entry["return"] == {"mean": None, "ci95": [None, None], "per_seed": [0.25, None]}
     assert entry["success_rate"]["mean"] == pytest.approx(0.375)
@@ -554,7 +556,7 @@ def test_a_diverged_run_leaves_its_metric_empty_and_the_others_summarized(progra
 
 
 def test_a_chunk_without_ended_episodes_has_no_episode_statistics(program, tmp_path):
-    from training.core.runner import episode_charts
+    from training.core.loop import episode_charts
 
     met = {"episodes_done": np.array([0.0, 4.0]), "success": np.array([0.0, 3.0]), "return": np.array([0.0, -2.0]),
            "length": np.array([0.0, 180.0])}

@@ -1,10 +1,10 @@
-"""Each method's switches are what its module's docstring says (training/pwd.py, svl.py, maddpg.py, marlwd.py)."""
+"""Each method's switches (training/variants.py) are what its module's docstring says (training/pwd.py, svl.py, ...)."""
 
 import pytest
 
-from training import compare, pwd
+from training import compare
 from training.core.learner import Learner
-from training.variants import PAPER, VARIANTS
+from training.variants import EXTENSIONS, FAMILIES, PAPER, VARIANTS
 
 # pretrain phase?, then the pretraining weights (critic TD, L2, actor's -Q, actor's BC), then MARLwD's online BC.
 PROMISED = {
@@ -25,9 +25,10 @@ def test_the_variants_are_the_promised_ones():
 
 def test_the_paper_set_leaves_the_extensions_out():
     """``training.compare``'s default and the study train the paper's seven; an extension only when named."""
-    assert set(PAPER) == set(PROMISED) - {"pwd_online_bc"} and set(VARIANTS) - set(PAPER) == set(pwd.EXTENSIONS)
+    assert set(PAPER) == set(PROMISED) - {"pwd_online_bc"} and set(VARIANTS) - set(PAPER) == set(EXTENSIONS)
     assert set(compare.DEFAULT_VARIANTS) == set(PAPER)
-    assert set(pwd.FAMILY) == {"pwd", "pwd_no_bc", "pwd_no_rl", "pwd_no_overfitting", "pwd_online_bc"}
+    assert set(FAMILIES["training.pwd"]) == {"pwd", "pwd_no_bc", "pwd_no_rl", "pwd_no_overfitting", "pwd_online_bc"}
+    assert set().union(*FAMILIES.values()) == set(VARIANTS)  # every method has an entry point of its own
 
 
 @pytest.mark.parametrize("name", sorted(PROMISED))

@@ -156,3 +156,15 @@ def test_obstacles_and_target_have_their_real_shapes(env, rollout, tmp_path):
     circle = np.array(column(path, "/world/target/arrival", "LineStrips3D:strips")[0][0], float)
     np.testing.assert_allclose(np.linalg.norm(circle[:, :2] - traj.target[0], axis=-1), env.default_params.d_arrive,
                                atol=1e-4)
+
+
+def test_recorded_episodes_are_the_first_evaluation_episodes(env, rollout):
+    """An evaluation of E episodes from ``key`` plays ``split(key, E)``; the recording of e episodes from the same key
+    plays ``split(key, e)``, which are the evaluation's first e (JAX's partitionable split): so the episodes.rrd a run
+    writes with its evaluation key shows the episodes its first evaluation numbers come from."""
+    from training.core.evaluate import rollout_episodes
+
+    key = jax.random.PRNGKey(rollout.key)
+    evaluated = rollout_episodes(env, rollout.policy, key, 8)
+    np.testing.assert_array_equal(rollout.traj.length, evaluated["length"][:rollout.episodes])
+    np.testing.assert_allclose(rollout.traj.episode_return, evaluated["return"][:rollout.episodes], rtol=1e-5)

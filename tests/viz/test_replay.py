@@ -100,8 +100,8 @@ def test_bad_arguments_are_refused_before_any_work(tmp_path):
     assert existing.read_bytes() == b"an earlier replay"
     with pytest.raises(ValueError, match=r"is a folder; give a file name"):
         replay.main(replay.Args(source="apf", episodes=(1,), out=tmp_path))
-    with pytest.raises(ValueError, match=r"this command writes \.rrd files"):
-        replay.main(replay.Args(source="apf", episodes=(1,), out=tmp_path / "replay.png"))
+    with pytest.raises(ValueError, match=r"this command writes \.rrd, \.png, \.gif files"):
+        replay.main(replay.Args(source="apf", episodes=(1,), out=tmp_path / "replay.mp4"))
 
 
 def test_cli_names_a_missing_run_folder_in_one_line(tmp_path):
@@ -131,3 +131,15 @@ def test_run_replay_records_the_policy_load_policy_returns(env, rollout, tmp_pat
     assert asked == [(tmp_path, 2)]
     assert got.rows["/episode/success"] == rollout.episodes  # the default: 3 episodes
     assert got.rows["/world/agents"] == int((rollout.traj.length + 1).sum())  # same key, same episodes
+
+
+def test_run_replay_draws_a_picture_and_an_animation_by_the_out_suffix(env, rollout, tmp_path, monkeypatch):
+    from PIL import Image
+
+    fake = types.ModuleType("training.policy")
+    fake.load_policy = lambda run_dir, seed=0: (env, rollout.policy)
+    monkeypatch.setitem(sys.modules, "training.policy", fake)
+    for name in ("run.png", "run.gif"):
+        out = replay.main(replay.Args(source="run", path=tmp_path, key=rollout.key, out=tmp_path / name))
+        with Image.open(out) as im:
+            assert im.format == ("PNG" if name.endswith("png") else "GIF")

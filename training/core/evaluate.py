@@ -1,4 +1,4 @@
-"""Batched episodes of any controller, each in its own env and frozen once it ends; the paper's metrics."""
+"""Batched episodes of any controller (``mjflock.rollout``), chunked and compiled once; the paper's metrics."""
 
 from __future__ import annotations
 
@@ -11,11 +11,13 @@ import jax.numpy as jnp
 import numpy as np
 
 import mjflock
+from mjflock import rollout
+from training.core.runfolder import EVAL_METRICS
 
-METRICS = ("success_rate", "return", "flock_distance", "length", "force")
+METRICS = EVAL_METRICS
 """Evaluation metrics, named as in the paper's tables (means over episodes)."""
 
-EPISODE_METRICS = ("success", "collision", "return", "flock_distance", "length", "force")
+EPISODE_METRICS = rollout.EPISODE_METRICS
 """Per-episode metrics :func:`rollout_episodes` returns, each read from the step that ends the episode."""
 
 TRAJECTORY_FIELDS = ("obs", "action", "reward", "next_obs", "terminated", "truncated", "valid")
@@ -34,13 +36,10 @@ class Explorer(NamedTuple):
     step: Callable
 
 
-def _where_env(mask, a, b):
-    return jnp.where(mask.reshape(mask.shape + (1,) * (a.ndim - mask.ndim)), a, b)
-
-
 def run_episodes(env, policy_fn, keys, params, policy_params, max_steps: int, trajectories: bool = False,
                  explore: Explorer | None = None):
-    """Pure, vmappable core of :func:`rollout_episodes`: one episode per key, frozen once it ends.
+    """Pure, vmappable core of :func:`rollout_episodes`: one episode per key, frozen once it ends
+    (``mjflock.rollout.episodes``, the rollout engine every caller shares).
 
     ``policy_fn(policy_params, obs)`` if ``policy_params`` is not None, else ``policy_fn(obs)``;
     ``explore``: an :class:`Explorer` that acts instead of ``policy_fn``.
@@ -54,38 +53,12 @@ def run_episodes(env, policy_fn, keys, params, policy_params, max_steps: int, tr
         def act(obs, carry, t):
             return explore.step(jax.random.fold_in(explore.key, t), obs, carry)
         carry0 = explore.carry
-    state = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
-    num_envs = keys.shape[0]
-    final = {
-        "success": jnp.zeros(num_envs, bool), "collision": jnp.zeros(num_envs, bool),
-        "return": jnp.zeros(num_envs), "flock_distance": jnp.zeros(num_envs),
-        "length": jnp.zeros(num_envs, jnp.int32), "force": jnp.zeros(num_envs),
-    }
 
-    def body(carry, t):
-        state, alive, final, policy_carry = carry
-        action, policy_carry = act(state.obs, policy_carry, t)
-        action = jnp.clip(action, -1.0, 1.0)
-        new, out = env.step_batch(state, action, params)
-        done = out.terminated | out.truncated
-        ending = alive & done
-        info = out.info
-        now = {
-            "success": info["success"], "collision": info["collision"], "return": info["episode/return"],
-            "flock_distance": info["episode/flock_distance"], "length": info["episode/length"],
-            "force": info["episode/force"],
-        }
-        final = jax.tree.map(lambda f, m: jnp.where(ending, m, f), final, now)
-        step = None
-        if trajectories:
-            step = {"obs": state.obs, "action": action, "reward": out.reward, "next_obs": out.obs,
-                    "terminated": out.terminated, "truncated": out.truncated, "valid": alive}
-        # Episodes that ended stay frozen at their last state; their later steps are masked out.
-        state = jax.tree.map(lambda a, b: _where_env(alive, a, b), new, state)
-        return (state, alive & ~done, final, policy_carry), step
+    def keep(state, action, _, out, alive):
+        return {"obs": state.obs, "action": action, "reward": out.reward, "next_obs": out.obs,
+                "terminated": out.terminated, "truncated": out.truncated, "valid": alive}
 
-    (_, _, final, _), steps = jax.lax.scan(body, (state, jnp.ones(num_envs, bool), final, carry0),
-                                           jnp.arange(max_steps))
+    _, final, steps = rollout.episodes(env, act, keys, params, max_steps, carry0, keep if trajectories else None)
     if trajectories:
         final = dict(final, **{k: jnp.swapaxes(v, 0, 1) for k, v in steps.items()})
     return final

@@ -1,8 +1,9 @@
-"""One learning run as pure JAX: MADDPG's update, a pretraining phase on demonstrations, evaluation.
+"""One learning run as pure JAX: its state, its networks as the run's form sees them, MADDPG's update and the
+pretraining phase on demonstrations (``training/core/interact.py`` acts, steps and evaluates).
 
 Every method in ``training/`` is this learner with a different :class:`Switches` value. The switches
-are traced numbers, not Python branches, so runs of different methods batch like seeds: the runner
-``jax.vmap``s ``pretrain_chunk`` / ``online_chunk`` over a leading run axis and one program trains a
+are traced numbers, not Python branches, so runs of different methods batch like seeds: the loop
+``jax.vmap``s ``pretrain_chunk`` / ``interact.online_chunk`` over a leading run axis and one program trains a
 whole comparison. Each chunk is a ``lax.scan``; the host only logs and checkpoints between chunks.
 """
 
@@ -21,13 +22,10 @@ from flax import struct
 from mjflock.env import FlockEnv, Params, action_from_force, force_vector
 from training.core import buffer as rb
 from training.core import losses, optim
-from training.core.evaluate import Explorer, rollout_metrics
 from training.core.networks import Actor, Critic, cartesian_head, init_agents, polar_head
 
 LOSS_METRICS = ("loss/critic", "loss/td", "loss/actor", "loss/pg", "loss/bc", "loss/qfilter_kept")
 """The losses an update reports, each the mean over agents, in the order of :meth:`Learner.update`'s vector."""
-CHUNK_STATS = ("episodes_done", "success", "return", "length")
-"""Sums over an online chunk's ended episodes: how many ended, succeeded, their returns and lengths."""
 
 
 def loss_metrics(values: jax.Array) -> dict:
@@ -107,15 +105,6 @@ class LearnerConfig:
     32 online samples together, and MARLwD ended at 0.740 instead of 0.826 (3 CPU seeds each;
     results/README.md); off, it ends at 0.835."""
 
-    critic_warmup: int = 0
-    """Online updates, counted from the first, that train only the critics: the actors, and their targets,
-    stay as pretraining left them until the critics have met the online phase's own transitions. Not in
-    the paper (0); a diagnostic of why pretrained policies lose most of their success in their first
-    online episodes (``results/README.md``)."""
-    online_fresh_optimizer: bool = False
-    """Start Adam afresh (moments and step count zero) for the online phase, instead of carrying over the
-    state pretraining left. Not in the paper (off); the same diagnostic as ``critic_warmup``."""
-
     def validate(self) -> LearnerConfig:
         checks = [
             (all(h > 0 for h in self.hidden) and self.hidden, "hidden must list positive layer sizes"),
@@ -137,7 +126,6 @@ class LearnerConfig:
             (self.alpha_critic >= 0 and self.alpha_actor >= 0, "alpha_critic and alpha_actor must be >= 0"),
             (self.beta_form in ("paper", "td3bc"), "beta_form must be 'paper' or 'td3bc'"),
             (self.demo_batch >= 1, "demo_batch must be at least 1"),
-            (self.critic_warmup >= 0, "critic_warmup must be >= 0"),
         ]
         for ok, msg in checks:
             if not ok:
@@ -161,6 +149,23 @@ class Switches:
     """Weight of beta * BC in the actor's pretraining loss."""
     online_demo: float = 0.0
     """1: every online update also learns from demonstrations with a Q-filtered BC term (MARLwD)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ProbeConfig:
+    """Diagnostics of how pretrained policies fare online: not part of any method (all off in every preset)."""
+
+    critic_warmup: int = 0
+    """Online updates, counted from the first, that train only the critics: the actors, and their targets, stay as
+    pretraining left them until the critics have met the online phase's own transitions (``docs/results.md``)."""
+    online_fresh_optimizer: bool = False
+    """Start Adam afresh (moments and step count zero) for the online phase, instead of carrying over the state
+    pretraining left."""
+
+    def validate(self) -> ProbeConfig:
+        if self.critic_warmup < 0:
+            raise ValueError("invalid probe (the --probe.* options): critic_warmup must be >= 0.")
+        return self
 
 
 FORM_FIELDS = ("input_scaling", "action_head", "noise", "noise_start", "noise_end", "ou_theta", "ou_sigma",
@@ -262,9 +267,11 @@ def pick(flag, if_on: Callable[[], Any], if_off: Callable[[], Any]):
 class Learner:
     """Pure functions of one run. Build once per (env, config); ``jax.vmap`` them over runs."""
 
-    def __init__(self, env: FlockEnv, config: LearnerConfig, params: Params | None = None, traced_form: bool = False):
+    def __init__(self, env: FlockEnv, config: LearnerConfig, params: Params | None = None, traced_form: bool = False,
+                 probe: ProbeConfig | None = None):
         self.env = env
         self.cfg = config.validate()
+        self.probe = (ProbeConfig() if probe is None else probe).validate()
         self.params = env.default_params if params is None else params
         self.n = env.num_agents
         self.actor = Actor(tuple(config.hidden), env.action_size)
@@ -361,24 +368,6 @@ class Learner:
     def policy_fn(self, actor_params, form: Form | None = None):
         """``obs -> action``: the noise-free actors (``form``: the config's unless given)."""
         return lambda obs: self.act(actor_params, obs, form)
-
-    # ---------------------------------------------------------------- exploration
-    def noise_std(self, form: Form, episodes, total_episodes):
-        """The Gaussian noise's std after ``episodes`` of ``total_episodes``: linear from noise_start to noise_end."""
-        frac = jnp.clip(episodes / jnp.maximum(total_episodes, 1), 0.0, 1.0)
-        return form.noise_start + frac * form.noise_delta
-
-    @staticmethod
-    def perturbation(form: Form, eps, ou_state, std):
-        """This step's noise on the actors' outputs and the OU process's new state, from Gaussian draws ``eps``.
-
-        ``ou_state`` is the process before the step (zero at an episode's start); its new state is returned
-        whatever the form, so a run's state has one shape.
-        """
-        if is_static(form.ou) and not form.ou:  # the process is not needed, and its state stays as it is
-            return std * eps, ou_state
-        ou_next = (1.0 - form.ou_theta) * ou_state + form.ou_sigma * eps
-        return pick(form.ou, lambda: ou_next, lambda: std * eps), ou_next
 
     # ---------------------------------------------------------------- state
     def init(self, key: jax.Array, switches: Switches, form: Form | None = None) -> TrainState:
@@ -489,7 +478,7 @@ class Learner:
         demonstration minibatch (MARLwD's online phase). Batches come from :meth:`gather`.
         ``keep`` (a traced bool): where false, the networks come back unchanged (``optim`` says why the
         step selects its own results rather than this method selecting between old and new networks).
-        ``actor_keep`` (None: ``keep``): the same for the actor and its target alone (``critic_warmup``).
+        ``actor_keep`` (None: ``keep``): the same for the actor and its target alone (``probe.critic_warmup``).
         """
         ga, gc, per_agent = jax.vmap(self._agent_losses, in_axes=(0, 0, 0, 0, 0, None, 0, None, None))(
             jnp.arange(self.n), nets.actor, nets.critic, batch, bc_batch, nets.target_actor, nets.target_critic, w,
@@ -540,25 +529,26 @@ class Learner:
         return ts, loss_metrics(total / steps)
 
     def start_online(self, ts: TrainState) -> TrainState:
-        """The state the online phase starts from: pretraining's, with Adam's state zeroed if ``online_fresh_optimizer``.
+        """The state the online phase starts from: pretraining's, with Adam's state zeroed if asked
+        (``probe.online_fresh_optimizer``).
 
         Zeros are ``optax.adam``'s initial state (count, mu, nu), so the first online step is Adam's first.
         """
-        if not self.cfg.online_fresh_optimizer:
+        if not self.probe.online_fresh_optimizer:
             return ts
         nets = ts.nets
         return ts.replace(nets=nets.replace(actor_opt=jax.tree.map(jnp.zeros_like, nets.actor_opt),
                                             critic_opt=jax.tree.map(jnp.zeros_like, nets.critic_opt)))
 
-    def _updates(self, nets: Nets, batches, w: Weights, form: Form, learn, pretrain_steps):
+    def updates(self, nets: Nets, batches, w: Weights, form: Form, learn, pretrain_steps):
         """One update per minibatch of ``batches`` (leading axis: ``updates_per_iteration``), kept only where ``learn``.
 
         A run that does not learn yet computes its updates and drops them (a select, not a branch: on a
         GPU a branch, or a loop with a traced trip count, waits for the device once per iteration).
         ``pretrain_steps``: the run's pretraining updates, which ``nets.updates`` counts too; the online
-        updates after them count towards ``critic_warmup``.
+        updates after them count towards ``probe.critic_warmup``.
         """
-        k, warmup = self.cfg.updates_per_iteration, self.cfg.critic_warmup
+        k, warmup = self.cfg.updates_per_iteration, self.probe.critic_warmup
 
         def one(nets, b):
             # Static: without a warm-up the actors learn where the critics do, and the program is the one it was.
@@ -571,111 +561,3 @@ class Learner:
             return one(nets, jax.tree.map(lambda x: x[0], batches))
         nets, met = jax.lax.scan(one, nets, batches)
         return nets, jnp.mean(met, axis=0)
-
-    def online_chunk(self, ts: TrainState, demos: rb.BufferState | None, iterations: int, total_episodes):
-        """``iterations`` online iterations (Algorithm 1, second loop); a run stops at ``total_episodes``.
-
-        ``demos`` is None when no run of the program learns from demonstrations online (static: it
-        saves the demonstration minibatch's compute).
-
-        Each iteration steps ``num_envs`` environments with exploration noise, stores the transitions
-        and makes ``updates_per_iteration`` updates per agent.
-        """
-        w = self.weights(ts.switches, "online", self.cfg.demo_td)
-        env, cfg, form = self.env, self.cfg, self.form_of(ts)
-        # The chunk's randomness that needs nothing from the loop is drawn up front, in one batched call:
-        # the exploration noise, the minibatches' random bits (their rows follow from the buffer's size
-        # in the loop), and the layouts and first states (rangefinder readings, observation) of the
-        # episodes that may start at each iteration (the draw is most of a reset's cost). The
-        # sequential loop, whose latency sets the GPU time of the paper's 20M iterations, then holds no
-        # reset but a select: on this CPU an autoreset step at one env cost 100 us with the draw inside
-        # and 24 us without; making the first state beforehand too took it from 21 to 16 us in one call
-        # (benchmarks/iteration_latency_cpu.md).
-        key, k_chunk = jax.random.split(ts.key)
-
-        count = max(cfg.updates_per_iteration, 1)
-
-        def draws(k):
-            k_noise, k_env, k_upd = jax.random.split(k, 3)
-            layouts = jax.vmap(env.draw, in_axes=(0, None))(jax.random.split(k_env, cfg.num_envs), self.params)
-            fresh = jax.vmap(env.reset_from, in_axes=(0, None))(layouts, self.params)
-            bits = self.minibatch_bits(k_upd, demos is not None, lead=(count,))
-            return jax.random.normal(k_noise, (cfg.num_envs, self.n, 2)), fresh, bits
-
-        xs = jax.vmap(draws)(jax.random.split(k_chunk, iterations))
-        step = jax.vmap(env.step_autoreset_to, in_axes=(0, 0, 0, None))
-
-        def iteration(carry, x):
-            ts, total = carry
-            noise, fresh, bits = x
-            active = ts.episodes < total_episodes
-            obs = ts.env_state.obs
-            perturb, ou_state = self.perturbation(form, noise, ts.explore, self.noise_std(form, ts.episodes,
-                                                                                          total_episodes))
-            # The noise goes onto the actors' outputs, then back into the env's action range. The barrier keeps
-            # XLA from fusing this forward pass into the actor's Adam step, a kernel that reads the same
-            # weights: fused, the env step waited for the whole update even with ``sample_first`` (H100
-            # target: longest chain 39 kernels with the fusion, 31 without; benchmarks/gpu_kernels.md). It
-            # computes nothing and leaves the numbers as they were.
-            u = self.output(jax.lax.optimization_barrier(ts.nets.actor), obs, form)
-            action = self.action_of(u + perturb, form)
-            env_state, out = step(fresh, ts.env_state, action, self.params)
-            tr = rb.Transition(obs, action, out.reward, out.info["final_obs"], out.terminated, out.truncated)
-            done = out.terminated | out.truncated
-            # The iteration's minibatches: drawn from the buffer with ``tr`` in it, gathered from the buffer
-            # as it was (buffer.gather_appended), and ``tr`` written after the gather (buffer.written_after),
-            # so that XLA writes it in place. Gathered from the written buffer, the write was fused into the
-            # gather and the whole buffer copied every iteration (8.8 ms instead of 1.1 ms per CPU
-            # iteration at 300,000 rows); without the order, XLA copies it to be safe.
-            # ``benchmarks/train_throughput.py`` and tests/training/test_learner.py count such copies.
-            # With ``sample_first`` the minibatches come from the buffer without ``tr``, which waits for them alike.
-            batches = self.gather(ts.buffer, demos, *bits, form, None if cfg.sample_first else tr)
-            buffer = rb.add(ts.buffer, rb.written_after(tr, batches))
-            # Only the networks are frozen once a run has its episodes: masking the buffer would copy it.
-            sampled = ts.buffer if cfg.sample_first else buffer
-            learn = active & (sampled.size >= jnp.maximum(form.learning_starts, cfg.batch_size))
-            nets, met = self._updates(ts.nets, batches, w, form, learn, ts.pretrain_steps)
-            new = ts.replace(
-                nets=nets, env_state=env_state, buffer=buffer,
-                # A new episode, a new random process (a form without one leaves the state as it was).
-                explore=ou_state if ou_state is ts.explore else jnp.where(done[:, None, None], 0.0, ou_state),
-                iterations=ts.iterations + active.astype(jnp.int32),
-                episodes=ts.episodes + jnp.where(active, done.sum(), 0).astype(jnp.int32),
-                env_steps=ts.env_steps + jnp.where(active, cfg.num_envs, 0).astype(jnp.int32),
-            )
-            # The chunk's statistics are sums carried in one vector. As the scan's per-iteration outputs
-            # they cost the GPU loop body a reduction and a write per metric and iteration: about 20 of
-            # its 174 kernels (benchmarks/iteration_latency_gpu.md).
-            ended = done & active
-            stats = jnp.stack([ended.sum(), (ended & out.info["success"]).sum(),
-                               jnp.where(ended, out.info["episode/return"], 0.0).sum(),
-                               jnp.where(ended, out.info["episode/length"], 0).sum()]).astype(jnp.float32)
-            return (new, total + jnp.concatenate([stats, learn[None], jnp.where(learn, met, 0.0)])), None
-
-        size = len(CHUNK_STATS) + 1 + len(LOSS_METRICS)
-        (ts, total), _ = jax.lax.scan(iteration, (ts, jnp.zeros(size)), xs)
-        ts = ts.replace(key=key)
-        stats, learned, met = jnp.split(total, [len(CHUNK_STATS), len(CHUNK_STATS) + 1])
-        # Loss metrics: the mean over the iterations that made updates.
-        return ts, dict(zip(CHUNK_STATS, stats, strict=True)) | loss_metrics(met / jnp.maximum(learned, 1))
-
-    def evaluate(self, ts: TrainState, key: jax.Array, num_episodes: int, total_episodes=1):
-        """Episodes of the current actors: success rate, return, flock distance, length, force.
-
-        Noise-free, or with the training's noise as it is after ``ts.episodes`` of ``total_episodes``
-        (``eval_noise`` 'exploring'); one random process per episode. The layouts come from ``key`` alone.
-        """
-        form, actor = self.form_of(ts), ts.nets.actor
-        if is_static(form.eval_noise) and not form.eval_noise:
-            return rollout_metrics(self.env, self.policy_fn(actor, form), key, num_episodes, self.params)
-        std = self.noise_std(form, ts.episodes, total_episodes)
-
-        def controller(k, obs, ou_state):
-            eps = jax.random.normal(k, obs.shape[:-1] + (2,))
-            perturb, ou_state = self.perturbation(form, eps, ou_state, std)
-            u = self.output(actor, obs, form)
-            return self.action_of(pick(form.eval_noise, lambda: u + perturb, lambda: u), form), ou_state
-
-        k_noise = jax.random.fold_in(key, 1)  # the layouts' key is ``key`` itself, as for noise-free episodes
-        explore = Explorer(k_noise, jnp.zeros((num_episodes, self.n, 2)), controller)
-        return rollout_metrics(self.env, None, key, num_episodes, self.params, explore=explore)
