@@ -15,9 +15,9 @@ env 36, MJX 21, replay buffer 18, loop 17, no source 10; the H100's own compile 
 Needs JAX's CUDA plugin, not a GPU or a CUDA install. Put it in an environment of its own: beside the
 CPU-only JAX of this package's pins it makes every JAX import look for CUDA first::
 
-    python3 -m venv /tmp/aot && /tmp/aot/bin/pip install -e '.[gpu-compile]'
-    /tmp/aot/bin/python benchmarks/gpu_kernels.py                      # today's tree, the paper preset
-    /tmp/aot/bin/python benchmarks/gpu_kernels.py --sample-first --baseline 771687c --out /tmp/kernels.json
+    python3 -m venv .venv-aot && .venv-aot/bin/pip install -e '.[gpu-compile]'
+    .venv-aot/bin/python benchmarks/gpu_kernels.py                      # this tree, the tuned preset
+    .venv-aot/bin/python benchmarks/gpu_kernels.py --sample-first --baseline 771687c --out kernels.json
 
 ``--baseline DIR`` (repeatable) compiles an older checkout (a folder with its ``mjflock/`` and
 ``training/``, e.g. ``git archive f0898db mjflock training | tar x -C f0898db``) in a subprocess, counted
@@ -110,10 +110,10 @@ def main(argv=None) -> list[dict]:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--runs", type=int, default=1, help="vmapped runs in the program")
     ap.add_argument("--iterations", type=int, default=1_000, help="iterations per chunk (the scan's length)")
-    ap.add_argument("--sample-first", action="store_true", help="LearnerConfig.sample_first (today's tree only "
-                                                                "knows it, and trees since session 9)")
+    ap.add_argument("--sample-first", action="store_true", help="LearnerConfig.sample_first (a --baseline "
+                                                                "tree must know it)")
     ap.add_argument("--scheduling", default=None, help="xla_gpu_command_buffer_scheduling_mode (e.g. CONCURRENT)")
-    ap.add_argument("--no-dot-merger", action="store_true", help="XLA's dot merger off (RunConfig.gpu_dot_merger)")
+    ap.add_argument("--no-dot-merger", action="store_true", help="XLA's dot merger off (XlaConfig.dot_merger)")
     ap.add_argument("--baseline", action="append", default=[], help="repeat: an older checkout to count beside")
     ap.add_argument("--hlo-out", default=None, help="also keep this tree's optimised HLO text here")
     ap.add_argument("--out", default=None, help="write the rows as JSON here (a .md of the table beside it)")

@@ -144,7 +144,7 @@ def env_part_timers(env, steps: int, mode: str | None = None) -> dict:
         return {f"env step (what the loop runs), scheduling {mode}": _ready(lambda: loop(state0), steps)}
     scans = {
         "env step, first state made beforehand (what the loop runs)": loop,
-        "env step, layout drawn beforehand (before 2026-12-15, session 6)":
+        "env step, layout drawn beforehand (before 2026-12-15)":
             scanned(per_env(env.step_autoreset_from), layouts),
         "env step, layout drawn beforehand, dense mass matrix (MJX's default below 60 dofs)":
             scanned(per_env(dense_env().step_autoreset_from), layouts),

@@ -1,4 +1,4 @@
-"""How long a whole run would take, projected from the ``metrics.jsonl`` of a part of it (#4's 15-minute target).
+"""How long a whole run would take, projected from the ``metrics.jsonl`` of a part of it.
 
 A paper-preset command stopped early (``--stop-after-seconds``) leaves train rows with ``run_s``, the run's
 seconds over all its commands. The projection takes the rates between the first and the last row of each

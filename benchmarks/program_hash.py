@@ -1,7 +1,7 @@
 """Whether a change left the timed programs alone: hashes of the lowered training chunks, this tree and others.
 
     python benchmarks/program_hash.py                                  # this tree's hashes
-    python benchmarks/program_hash.py --baseline /tmp/old              # beside a checkout's (git archive REV ... | tar x)
+    python benchmarks/program_hash.py --baseline old-tree              # beside a checkout's (git archive REV ... | tar x)
     python benchmarks/program_hash.py --learner '{"learning_starts": 5}' # with learner options changed
 
 A GPU timing is only owed again where the program it times has changed. This lowers the ``paper``

@@ -20,7 +20,7 @@ def _import_mjx_quietly() -> None:
     """Import ``mujoco.mjx`` without the two "Failed to import warp: No module named 'warp'" lines it prints.
 
     MJX prints them on stdout whenever its optional warp-lang backend is not installed; mjflock runs
-    MJX's JAX implementation, which needs no warp (SPEC 3), so they only cluttered every command's
+    MJX's JAX implementation, which needs no warp, so they only cluttered every command's
     output. Any other line the import prints (a broken warp install, say) is passed on.
     """
     if "mujoco.mjx" in sys.modules:

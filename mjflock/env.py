@@ -4,7 +4,7 @@ Physics is MuJoCo's, run by MJX (``mjx.step``): each agent is a point mass on tw
 by two motors. The action of agent i is ``a_i in [-1, 1]^2``: force magnitude ``|F| = (a_0 + 1) / 2``
 (a fraction of the largest force) and world-frame angle ``pi * a_1``. The force the motors apply is
 chosen so that one step changes the velocity by at most ``accel_max`` and leaves the speed at most
-``speed_max`` (both in units per step, SPEC 1), so the caps hold exactly inside MuJoCo's integrator.
+``speed_max`` (both in units per step, as the paper gives them), so the caps hold exactly inside MuJoCo's integrator.
 
 Observation of agent i, shape ``(obs_size,)`` with ``obs_size = 2 + 2(n-1) + K + 2``:
 

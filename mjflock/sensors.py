@@ -4,7 +4,7 @@ Every shape an agent can meet is a vertical prism, so the world at the rays' hei
 round shapes are circles and square shapes are boxes turned about z. A ray is cast against their
 cross-sections in closed form; ``tests/mjflock/test_parity.py`` checks the readings against
 ``mujoco.mj_ray`` (MuJoCo C) on the same scene, ``tests/mjflock/test_sensors.py`` on hand-built
-shapes. Other agents are not seen (SPEC 1: the rangefinders measure obstacles and walls).
+shapes. Other agents are not seen (the paper's rangefinders measure "distances between obstacles and the agent").
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Rebuild every table and figure of ``results/`` from the raw numbers in ``results/raw/``.
 
     python results/build.py                                  # results/raw/ -> results/
-    python results/build.py --raw /tmp/raw --out /tmp/tables  # another study's raw numbers, elsewhere
+    python results/build.py --raw other/raw --out other/tables  # another study's raw numbers, elsewhere
 
 Reads ``results/raw/<program>/metrics.jsonl.gz`` (or a plain ``metrics.jsonl``: the rows every run writes, so a
 program stopped part-way still shows what it reached) and ``results/raw/apf.json``; writes ``results/tables.md`` (the
@@ -65,6 +65,30 @@ NAMES = {"pwd": "PwD-MARL", "maddpg": "MADDPG", "svl": "SVL-MARL", "marlwd": "MA
          "pwd_online_bc": "PwD + online BC (not in the paper)"}
 
 
+TITLES = {
+    "main": "CPU schedule, the seven methods", "worse": "CPU schedule, worse demonstrations",
+    "fewer": "CPU schedule, fewer demonstrations",
+    "gpu_table2": "Paper's protocol, our choices: Table II", "gpu_ablations": "Paper's protocol, our choices: Table III",
+    "gpu_worse": "Paper's protocol, our choices, worse demonstrations",
+    "gpu_fewer": "Paper's protocol, our choices, fewer demonstrations",
+    "gpu_paper": "The paper's method (preset paper)", "gpu_screening": "Screening: each of our choices the paper's way",
+    "gpu_screening_paper": "Screening: the paper's preset with one choice of ours",
+    "paper_early": "Paper's protocol, our choices: the first 10,000 episodes",
+}
+"""Figure titles by what a program holds; programs not named here are titled by their folder."""
+
+
+def program_title(name: str) -> str:
+    """What a program's figures show, in words (the CPU runs of the paper's protocol by their method)."""
+    if name in TITLES:
+        return TITLES[name]
+    if name.startswith("paper_early_"):
+        return f"Paper's protocol, our choices, first episodes: {name.removeprefix('paper_early_')}"
+    if name.startswith("paper_"):
+        return f"Paper's protocol, our choices (CPU): {name.removeprefix('paper_')}"
+    return f"program {name}"
+
+
 def eval_rows(program_dir: Path, kind: str = "eval") -> list[dict]:
     """The program's evaluation (or online training) rows; none if it has not written any yet."""
     try:
@@ -79,7 +103,7 @@ def online_rows(program_dir: Path, target: int | None) -> list[dict]:
     """The program's online training rows, each run's up to the chunk in which it reached its protocol's
     episodes ``target`` (all of them where None: a program without a config.json).
 
-    Before the runner's fix (session 3) a run that had finished kept writing rows, with zeros for its
+    Before the runner's fix of 2026-12-14 a run that had finished kept writing rows, with zeros for its
     episode statistics, while the program's slower runs finished: those rows are not training and are
     left out here (the raw files stay as they were written).
     """
@@ -557,10 +581,10 @@ def main(argv: list[str] | None = None) -> int:
     for name in by_program:  # a program that sweeps forms: each form's methods on a log axis of episodes
         series = episode_series(curves[name]) if configs[name].get("sweep") else {}
         if series:
-            fig = screening_figure(series, f"program {name}: exploring success in the first training episodes")
+            fig = screening_figure(series, f"{program_title(name)}: exploring success, first episodes")
             fig.savefig(out / f"early_{name}.png", dpi=110)
             plt.close(fig)
-            fig = efficiency_figure(series, f"program {name}", display)
+            fig = efficiency_figure(series, program_title(name), display)
             fig.savefig(out / f"efficiency_{name}.png", dpi=110)
             plt.close(fig)
             figures += 2
@@ -573,9 +597,9 @@ def main(argv: list[str] | None = None) -> int:
     for name, rows in by_program.items():
         for fig_name, fig_rows, kw in (
                 (f"curves_{name}.png", curves[name],
-                 dict(metrics=("charts/success_rate", "charts/episode_return"), bins=BINS,
-                      title=f"program {name}: training (exploring) episodes")),
-                (f"eval_{name}.png", rows, dict(title=f"program {name}: noise-free evaluations"))):
+                 dict(metrics=("charts/success_rate", "charts/episode_return"), bins=BINS, early=True,
+                      title=f"{program_title(name)}: exploring training episodes")),
+                (f"eval_{name}.png", rows, dict(title=f"{program_title(name)}: noise-free evaluations"))):
             if fig_rows:
                 fig = plot(fig_rows, **kw)
                 fig.savefig(out / fig_name, dpi=120)

@@ -30,7 +30,14 @@ sys.path[:0] = [str(ROOT), str(HERE)]
 
 from study import RAW_FILES  # noqa: E402
 
-from training.core.runfolder import METRICS, RunFolderError, metrics_file, read_config, write_metrics_gz  # noqa: E402
+from training.core.runfolder import (  # noqa: E402
+    METRICS,
+    RunFolderError,
+    metrics_file,
+    portable_config,
+    read_config,
+    write_metrics_gz,
+)
 from training.export import ExportError, read_metrics  # noqa: E402
 
 FILES = tuple(f for f in RAW_FILES if f != METRICS)
@@ -140,7 +147,8 @@ def collect(run_dir: Path, dest: Path, replace: bool = False, part_way: bool = F
         stem, ext = name.rsplit(".", 1)
         target = dest / f"{stem}{suffix}.{ext}"
         if (run_dir / name).is_file():
-            _write(target, (run_dir / name).read_text())
+            text = (run_dir / name).read_text()
+            _write(target, portable_config(text) if name == "config.json" else text)
         elif replace and target.is_file():  # with --replace: the run's older file (a later state of it) would mislead
             target.unlink()
             dropped.append(target.name)

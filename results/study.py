@@ -36,7 +36,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(ROOT))
 
-from training.core.runfolder import METRICS, write_metrics_gz  # noqa: E402
+from training.core.runfolder import METRICS, portable_config, write_metrics_gz  # noqa: E402
 
 # What every program shares beyond its preset (--preset: ``paper`` by default, the paper's protocol;
 # ``cpu`` is the CPU default's scaled schedule): the paper's 2,500 evaluation episodes, and no .rrd on
@@ -90,6 +90,8 @@ def copy_raw(name: str, run_dir: Path, raw_root: Path) -> None:
             if (run_dir / f).exists():
                 write_metrics_gz(dest, (run_dir / f).read_text())
                 (dest / f).unlink(missing_ok=True)
+        elif f == "config.json" and (run_dir / f).exists():
+            (dest / f).write_text(portable_config((run_dir / f).read_text()))
         elif (run_dir / f).exists():
             shutil.copy2(run_dir / f, dest / f)
 

@@ -60,3 +60,36 @@ def test_every_repository_path_the_docs_and_docstrings_name_exists():
             if not ((ROOT / path).exists() or any((ROOT / path).parent.glob((ROOT / path).name + ".*"))):
                 missing.append(f"{name}: {path}")
     assert not missing, missing
+
+
+# What a work log leaves in a repository: which sitting ran what, issue numbers, documents outside it, a machine's
+# paths. The repository speaks of mjflock alone; its history is git's, its measurements are tables.
+WORK_LOG = re.compile(
+    r"\bsessions? \d+|\bgpu_session\w*|(?<![\w&/])#\d+\b|(?-i:\bSPEC\b)|\.\./shared|/work/|/root/|/tmp/|\bdevice tool\b"
+    r"|\bdevice machine\b", re.IGNORECASE)
+_TEXT = (".md", ".py", ".sh", ".toml", ".txt", ".cfg", ".json", ".yml", ".yaml", ".xml")
+
+
+def work_log_lines(paths) -> list[str]:
+    """``file:line: text`` of every line in ``paths`` that reads as a work log."""
+    found = []
+    for path in paths:
+        for number, line in enumerate((ROOT / path).read_text(errors="replace").splitlines(), 1):
+            if WORK_LOG.search(line):
+                found.append(f"{path}:{number}: {line.strip()[:120]}")
+    return found
+
+
+def test_no_tracked_text_reads_as_a_work_log():
+    tracked = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
+    texts = [p for p in tracked if p.endswith(_TEXT) or p == ".ci/run"]
+    assert len(texts) > 100
+    found = work_log_lines(p for p in texts if p != "tests/test_docs.py")
+    assert not found, found[:40]
+
+
+def test_the_work_log_check_catches_what_it_should(tmp_path, monkeypatch):
+    monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
+    (tmp_path / "a.md").write_text("measured in session 24\nsee #6's target\nSPEC 3 says\nthe path /tmp/x\nfine: 3 # 4\n"
+                                   "a [link](#setup)\n")
+    assert [line.split(":")[1] for line in work_log_lines(["a.md"])] == ["1", "2", "3", "4"]

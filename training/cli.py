@@ -145,7 +145,7 @@ def plot_curves(run_dir: Path) -> None:
 
     try:
         fig = plot(load_runs([run_dir], "train"), ("charts/success_rate", "charts/episode_return"),
-                   f"{run_dir.name}: exploring training episodes", bins=40)
+                   f"{run_dir.name}: exploring training episodes", bins=40, early=True)
     except RunError as e:  # e.g. no online episode ended: nothing to draw
         print(f"curves.png not written: {e}", file=sys.stderr)
         return

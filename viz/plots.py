@@ -61,6 +61,23 @@ SYMLOG_TICKS = sorted({0.0, -0.2, 0.2, -0.5, 0.5} | {sign * m * 10.0 ** k for si
                                                      for k in range(7)})
 """The symlog axis' ticks (linear within +-1): round numbers that stay apart on it; matplotlib draws those in view."""
 
+LABELS = {"eval/success_rate": "success rate (noise-free evaluation)", "eval/return": "return (noise-free evaluation)",
+          "eval/flock_distance": "distance to the flock centre (evaluation)", "eval/length": "episode length (evaluation)",
+          "eval/force": "force per episode (evaluation)", "charts/success_rate": "success rate (exploring episodes)",
+          "charts/episode_return": "return (exploring episodes)", "charts/episode_length": "episode length (exploring)"}
+"""Each metric's axis label, in words."""
+
+METHODS = {"pwd": "PwD-MARL", "maddpg": "MADDPG", "svl": "SVL-MARL", "marlwd": "MARLwD", "pwd_no_bc": "PwD no BC",
+           "pwd_no_rl": "PwD no RL", "pwd_no_overfitting": "PwD no overfitting", "pwd_online_bc": "PwD + online BC"}
+"""Each method's name in a legend (a run label's ``[form]`` is kept after it)."""
+
+
+def method_name(label: str) -> str:
+    """``pwd[noise=ou]`` -> ``PwD-MARL [noise=ou]``: a run label as a legend shows it."""
+    method, _, form = label.partition("[")
+    return METHODS.get(method, method) + (f" [{form}" if form else "")
+
+
 DEFAULT_METRICS = {"eval": ("eval/success_rate", "eval/return"),
                    "train": ("charts/success_rate", "charts/episode_return")}
 """What ``--metrics`` plots when not given, by ``--kind``."""
@@ -131,7 +148,7 @@ def interval(values) -> tuple[float, float, float]:
     return (float(values.mean()), *bootstrap_ci(values))
 
 
-def curves(rows: list[dict], metric: str, bins: int | None = None) -> dict[str, np.ndarray]:
+def curves(rows: list[dict], metric: str, bins: int | None = None, log_bins: bool = False) -> dict[str, np.ndarray]:
     """Per algorithm, an array (P, 5) of episodes, mean, interval low, interval high, number of seeds.
 
     Without ``bins``, a point is an evaluation point: rows that name their ``"point"`` are grouped by
@@ -139,7 +156,9 @@ def curves(rows: list[dict], metric: str, bins: int | None = None) -> dict[str, 
     episodes from 0 to the largest are cut into that many equal spans; each seed's rows in a span are
     averaged first, and a point (at the span's middle) is the mean over seeds. Spans past the episodes
     every seed of the algorithm has reached (a run stopped part-way, beside others that went further) are
-    left out, so that a curve's end is not the mean of the furthest seeds alone.
+    left out, so that a curve's end is not the mean of the furthest seeds alone. ``log_bins``: spans of equal
+    ratio from the first row's episodes on instead (for the early episodes, on a log axis), each point at its
+    span's geometric middle.
     """
     if bins is not None and int(bins) < 1:
         raise RunError(f"bins must be a positive number, not {bins}.")
@@ -149,17 +168,25 @@ def curves(rows: list[dict], metric: str, bins: int | None = None) -> dict[str, 
         return out
     if bins is not None:
         top = max(float(r["episodes"]) for r in rows) or 1.0
-        width = top / int(bins)
+        if log_bins:
+            low = max(min(float(r["episodes"]) for r in rows), 1.0)
+            edges = np.concatenate([[0.0], np.geomspace(low, top, int(bins) + 1)[1:]])
+            middles = np.sqrt(np.maximum(edges[:-1], low) * edges[1:])
+        else:
+            edges = np.linspace(0.0, top, int(bins) + 1)
+            middles = (edges[:-1] + edges[1:]) / 2
         by: dict[str, dict[int, dict[tuple, list[float]]]] = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
         furthest: dict[str, dict[tuple, float]] = defaultdict(lambda: defaultdict(float))
         for r in rows:
-            b, key = min(int(float(r["episodes"]) / width), int(bins) - 1), (r.get("run"), r["seed"])
+            ep = float(r["episodes"])
+            b = min(int(np.searchsorted(edges, ep, side="right")) - 1, int(bins) - 1)
+            key = (r.get("run"), r["seed"])
             by[r["algo"]][b][key].append(float(r[metric]))
-            furthest[r["algo"]][key] = max(furthest[r["algo"]][key], float(r["episodes"]))
+            furthest[r["algo"]][key] = max(furthest[r["algo"]][key], ep)
         for algo, spans in sorted(by.items()):
             reached = min(furthest[algo].values())  # by every seed: spans starting past it are left out
-            out[algo] = np.array([((b + 0.5) * width, *interval([np.mean(v) for v in seeds.values()]), len(seeds))
-                                  for b, seeds in sorted(spans.items()) if b * width <= reached])
+            out[algo] = np.array([(middles[b], *interval([np.mean(v) for v in seeds.values()]), len(seeds))
+                                  for b, seeds in sorted(spans.items()) if edges[b] <= reached])
         return out
     groups: dict[str, dict[object, tuple[list[float], list[float]]]] = defaultdict(dict)
     for r in rows:
@@ -187,25 +214,32 @@ def _episodes_label(v: float, _pos=None) -> str:
 
 
 def plot(rows: list[dict], metrics=("eval/success_rate", "eval/return"), title: str = "",
-         bins: int | None = None) -> Figure:
-    """One panel per metric, one curve per algorithm (mean over seeds, shaded 95% bootstrap interval); see :func:`curves`."""
-    fig, axes = plt.subplots(1, len(metrics), figsize=(5 * len(metrics), 4), squeeze=False)
+         bins: int | None = None, early: bool = False) -> Figure:
+    """One panel per metric, one curve per algorithm (mean over seeds, shaded 95% bootstrap interval); see :func:`curves`.
+
+    ``early`` (with ``bins``): a first panel of the first metric on a linear axis against episodes on a log axis,
+    in spans of equal ratio: where learning is fast, equal spans put all of it in their first points.
+    """
+    panels = [(m, False) for m in metrics]
+    if early and bins is not None:
+        panels = [(metrics[0], True)] + panels
+    fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 4), squeeze=False)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     algos = sorted({row["algo"] for row in rows})
-    for ax, metric in zip(axes[0], metrics, strict=True):
-        data = curves(rows, metric, bins)
+    for ax, (metric, log_axis) in zip(axes[0], panels, strict=True):
+        data = curves(rows, metric, bins, log_bins=log_axis)
         if not data and not any(metric in r for r in rows):
             raise RunError(f"no row holds '{metric}'; pick metrics the runs logged (e.g. eval/success_rate, or "
                            "charts/success_rate with --kind train).")
         if not data:  # logged, but null in every row: not finite (a run that diverged), or no episode ended
             ax.text(0.5, 0.5, f"no finite value of {metric}", transform=ax.transAxes, ha="center", va="center")
-            ax.set_title(metric)
+            ax.set_title(LABELS.get(metric, metric))
             continue
-        scale = SCALES.get(metric, "linear")
+        scale = "linear" if log_axis else SCALES.get(metric, "linear")
         for algo, c in data.items():
             color = colors[algos.index(algo) % len(colors)]
             seeds = int(c[:, 4].max())
-            ax.plot(c[:, 0], c[:, 1], color=color, label=f"{algo} ({seeds} seed{'s' if seeds > 1 else ''})")
+            ax.plot(c[:, 0], c[:, 1], color=color, label=f"{method_name(algo)} ({seeds} seed{'s' if seeds > 1 else ''})")
             ok = c[:, 4] > 1
             low, high = c[ok, 2], c[ok, 3]
             if scale == "fifth-root":  # a rate: its interval is cut to [0, 1]
@@ -223,10 +257,14 @@ def plot(rows: list[dict], metrics=("eval/success_rate", "eval/return"), title: 
             if sum(lo <= t <= hi for t in SYMLOG_TICKS) < 2:  # a narrow range (-3.4 to -2.8): widen it to two ticks
                 ax.set_ylim(max((t for t in SYMLOG_TICKS if t <= lo), default=lo),
                             min((t for t in SYMLOG_TICKS if t >= hi), default=hi))
-        ax.xaxis.set_major_locator(MaxNLocator(nbins=5, integer=True))
+        if log_axis:
+            ax.set_xscale("log")
+            ax.set_ylim(0, 1)
+        else:
+            ax.xaxis.set_major_locator(MaxNLocator(nbins=5, integer=True))
         ax.xaxis.set_major_formatter(FuncFormatter(_episodes_label))  # 200000 -> 200k: long labels ran together
-        ax.set_xlabel("training episodes")
-        ax.set_ylabel(metric + ("" if scale == "linear" else f" ({scale} axis)"))
+        ax.set_xlabel("training episodes" + (", log axis" if log_axis else ""))
+        ax.set_ylabel(LABELS.get(metric, metric) + ("" if scale == "linear" else f", {scale} axis"))
         ax.grid(True, alpha=0.3)
     drawn = [ax for ax in axes[0] if ax.get_lines()]
     if drawn:

@@ -16,7 +16,7 @@ def test_the_checkout_comes_first_and_the_old_path_is_kept(tmp_path, monkeypatch
     other.mkdir()
     (tree / "probe.py").write_text("WHERE = 'old'\n")
     (other / "probe.py").write_text("WHERE = 'site'\n")  # shadowed by the checkout's
-    (other / "wheel.py").write_text("WHERE = 'wheel'\n")  # only here: the device machine's mujoco, say
+    (other / "wheel.py").write_text("WHERE = 'wheel'\n")  # only here: mujoco installed from wheels, say
     monkeypatch.setenv("PYTHONPATH", str(other))
     out = trees.run(trees.checkout(tree), ["-c", "import os, probe, wheel; print(probe.WHERE, wheel.WHERE, os.getcwd(), "
                                            "os.environ['EXTRA'])"], "probing", env={"EXTRA": "yes"})

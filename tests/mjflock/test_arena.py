@@ -88,7 +88,7 @@ def test_the_shipped_arena_loads():
                  id="no-map-size"),
     pytest.param(re.sub(r' material="\w+"', "", drop(FLOCKING, r"<material ")),
                  r"has no <material>, which MJX's rangefinders need; add one to <asset>", id="no-material"),
-    # Mistakes that used to load and then quietly do something else (session 12's review).
+    # Mistakes that used to load and then quietly do something else (found in review).
     pytest.param(re.sub(r'agent(\d)_rf1"', r'agent\1_rf9"', FLOCKING),
                  r"the rangefinder on site 'agent0_rf9' would be ignored: .* numbered without gaps", id="ray-number-gap"),
     pytest.param(FLOCKING.replace('"agent0_rf1"', '"agent0_rfl"'),

@@ -161,8 +161,9 @@ def test_a_paper_schedule_program_shows_the_papers_numbers_and_borrows_only_its_
 
     monkeypatch.setattr(build, "plot", plot)
     assert build.main(["--raw", str(raw), "--out", str(tmp_path)]) == 0
-    assert drawn["program fewer: training (exploring) episodes"] == {"pwd", "maddpg"}  # main's MADDPG, same schedule
-    assert drawn["program paper_pwd: training (exploring) episodes"] == {"pwd"}  # no MADDPG on its schedule yet
+    fewer, paper_pwd = (f"{build.program_title(n)}: exploring training episodes" for n in ("fewer", "paper_pwd"))
+    assert drawn[fewer] == {"pwd", "maddpg"}  # main's MADDPG, same schedule
+    assert drawn[paper_pwd] == {"pwd"}  # no MADDPG on its schedule yet
     sections = (tmp_path / "tables.md").read_text().split("## Program ")
     # fewer, main, paper_pwd, paper_pwd_worse, paper_svl
     assert [("0.890 / 0.912" in s) for s in sections[1:]] == [False, True, True, False, False]
@@ -177,12 +178,12 @@ def test_a_paper_schedule_program_shows_the_papers_numbers_and_borrows_only_its_
     (raw / "paper_maddpg" / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
     drawn.clear()
     assert build.main(["--raw", str(raw), "--out", str(tmp_path)]) == 0
-    assert drawn["program paper_pwd: training (exploring) episodes"] == {"pwd", "maddpg"}
-    assert drawn["program paper_svl: training (exploring) episodes"] == {"svl", "maddpg"}
-    assert drawn["program paper_maddpg: training (exploring) episodes"] == {"maddpg"}
-    assert drawn["program fewer: training (exploring) episodes"] == {"pwd", "maddpg"}
-    assert maddpg_rates["program paper_pwd: training (exploring) episodes"] == {0.1}  # paper_maddpg's, not main's
-    assert maddpg_rates["program fewer: training (exploring) episodes"] == {0.5}  # main's, on fewer's schedule
+    assert drawn[paper_pwd] == {"pwd", "maddpg"}
+    assert drawn["Paper's protocol, our choices (CPU): svl: exploring training episodes"] == {"svl", "maddpg"}
+    assert drawn["Paper's protocol, our choices (CPU): maddpg: exploring training episodes"] == {"maddpg"}
+    assert drawn[fewer] == {"pwd", "maddpg"}
+    assert maddpg_rates[paper_pwd] == {0.1}  # paper_maddpg's, not main's
+    assert maddpg_rates[fewer] == {0.5}  # main's, on fewer's schedule
 
 
 def _online(algo, seed, episodes, success):

@@ -85,7 +85,7 @@ def test_cli_writes_a_png_of_the_expected_size(runs, tmp_path):
 def test_figure_has_one_curve_per_algorithm_and_the_papers_axes(runs):
     fig = plots.plot(plots.load_runs(runs))
     success, reward = fig.axes
-    assert [line.get_label() for line in success.get_lines()] == ["maddpg (2 seeds)", "pwd (2 seeds)"]
+    assert [line.get_label() for line in success.get_lines()] == ["MADDPG (2 seeds)", "PwD-MARL (2 seeds)"]
     assert success.get_yscale() == "function" and reward.get_yscale() == "symlog"
     assert success.yaxis.get_transform().transform([0.5 ** 5])[0] == pytest.approx(0.5)
 
@@ -200,8 +200,8 @@ def test_cli_default_metrics_follow_the_kind(tmp_path, capsys, monkeypatch):
                                                 "--dpi", "40"]))
     assert out.is_file() and png_size(out) == (2 * 5 * 40, 4 * 40)  # two panels of 5 x 4 inches
     (fig,) = figures
-    assert [ax.get_ylabel() for ax in fig.axes] == ["charts/success_rate (fifth-root axis)",
-                                                    "charts/episode_return (symlog axis)"]
+    assert [ax.get_ylabel() for ax in fig.axes] == ["success rate (exploring episodes), fifth-root axis",
+                                                    "return (exploring episodes), symlog axis"]
     monkeypatch.undo()
     assert plots.DEFAULT_METRICS["train"] == ("charts/success_rate", "charts/episode_return")
     with pytest.raises(plots.RunError, match="eval/success_rate"):  # what --kind train used to plot by default

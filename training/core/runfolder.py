@@ -132,6 +132,18 @@ def number(value) -> float | None:
     return value if np.isfinite(value) else None
 
 
+def portable_config(text: str) -> str:
+    """A config.json's text without the paths of the machine it ran on, for keeping with results: ``run_dir`` as
+    ``runs/<its name>`` and no ``arena_path`` (the arena is named by ``arena`` and its ``arena_sha256``)."""
+    record = json.loads(text)
+    if isinstance(record, dict):
+        if record.get("run_dir"):
+            record["run_dir"] = f"runs/{Path(record['run_dir']).name}"
+        if record.get("arena_path"):
+            record["arena_path"] = None
+    return json.dumps(record, indent=2) + "\n"
+
+
 # ------------------------------------------------------------------------------------------------- the folder
 def default_run_dir(variants, preset: str) -> Path:
     """``runs/<variants>-<preset>-<time>``: where a run goes without ``--run-dir``."""
