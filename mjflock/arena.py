@@ -265,7 +265,8 @@ def _read_source(source) -> tuple[str, str, str | None]:
     return str(path), path.read_text(), str(path.resolve().parent)
 
 
-def _check(m: mujoco.MjModel, xml: str, src: str) -> Arena:
+def _agent_bodies(m: mujoco.MjModel, src: str) -> list[int]:
+    """The agent bodies agent0, agent1, ..., numbered without gaps."""
     body = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n)  # noqa: E731
     agents = []
     while body(f"agent{len(agents)}") >= 0:
@@ -278,6 +279,11 @@ def _check(m: mujoco.MjModel, xml: str, src: str) -> Arena:
     if stray:
         raise ArenaError(f"arena {src}: body '{stray[0]}' comes after agent0..agent{n - 1} with a gap; number the "
                          f"agents agent0, agent1, ... without gaps.")
+    return agents
+
+
+def _check_options(m: mujoco.MjModel, src: str) -> None:
+    """The <numeric> names, the integrator and gravity."""
     unknown = sorted(set(_name(m, mujoco.mjtObj.mjOBJ_NUMERIC, i) for i in range(m.nnumeric)) - set(NUMERICS))
     if unknown:
         close = difflib.get_close_matches(unknown[0], NUMERICS, n=1)
@@ -287,12 +293,16 @@ def _check(m: mujoco.MjModel, xml: str, src: str) -> Arena:
     if m.opt.integrator != mujoco.mjtIntegrator.mjINT_EULER:
         raise ArenaError(f"arena {src}: set <option integrator=\"Euler\"/>: the env's motor forces reach the capped "
                          "velocity in one step only under MuJoCo's semi-implicit Euler (assets/README.md).")
-    d = mujoco.MjData(m)
-    mujoco.mj_kinematics(m, d)
-
     if m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_GRAVITY == 0 and np.any(m.opt.gravity[:2] != 0):
         raise ArenaError(f"arena {src} has horizontal gravity; set <option gravity=\"0 0 0\"/> or disable gravity.")
+    if m.nmat == 0:  # MJX's rangefinder reads a geom's material colour, and indexes an empty table without one
+        raise ArenaError(f"arena {src} has no <material>, which MJX's rangefinders need; add one to <asset>, e.g. "
+                         '<asset><material name="grey" rgba="0.5 0.5 0.5 1"/></asset> (it need not be used).')
 
+
+def _agent_joints(m: mujoco.MjModel, d: mujoco.MjData, agents: list[int], src: str) -> dict:
+    """Each agent's two slide joints and their motors, its mass and radius: the fields :class:`Arena` holds."""
+    n = len(agents)
     qpos_adr = np.zeros((n, 2), np.int32)
     dof_adr = np.zeros((n, 2), np.int32)
     ctrl_adr = np.zeros((n, 2), np.int32)
@@ -341,12 +351,15 @@ def _check(m: mujoco.MjModel, xml: str, src: str) -> Arena:
         radius[i] = m.geom_size[geoms[0], 0]
     if np.any(m.body_parentid[agents] != 0):
         raise ArenaError(f"arena {src}: agent bodies must be children of <worldbody>.")
-
-    home = d.xpos[agents][:, :2].copy()
-    heights = d.xpos[agents][:, 2]
-    if np.ptp(heights) > 1e-9:
+    if np.ptp(d.xpos[agents][:, 2]) > 1e-9:
         raise ArenaError(f"arena {src}: all agents must be at the same height (body pos z).")
+    return dict(qpos_adr=qpos_adr, dof_adr=dof_adr, ctrl_adr=ctrl_adr, gear=gear, ctrl_limit=ctrl_limit,
+                agent_mass=mass, agent_radius=radius)
 
+
+def _rangefinders(m: mujoco.MjModel, d: mujoco.MjData, agents: list[int], src: str) -> dict:
+    """Every agent's rays: the same angles, offsets and cutoff for all, sites agent{i}_rf0, agent{i}_rf1, ..."""
+    n = len(agents)
     rf = mujoco.mjtSensor.mjSENS_RANGEFINDER
     site_id = lambda name: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, name)  # noqa: E731
     for site in sorted({int(m.sensor_objid[j]) for j in range(m.nsensor) if m.sensor_type[j] == rf}):
@@ -399,16 +412,13 @@ def _check(m: mujoco.MjModel, xml: str, src: str) -> Arena:
         sensor_adr[i] = adrs
     if np.ptp(cutoffs) > 1e-9:
         raise ArenaError(f"arena {src}: all rangefinders must have the same cutoff.")
+    return dict(num_rays=len(ray_angle), ray_angle=ray_angle, ray_offset=ray_offset, ray_range=float(cutoffs[0]),
+                sensor_adr=sensor_adr)
 
-    if m.nmat == 0:  # MJX's rangefinder reads a geom's material colour, and indexes an empty table without one
-        raise ArenaError(f"arena {src} has no <material>, which MJX's rangefinders need; add one to <asset>, e.g. "
-                         '<asset><material name="grey" rgba="0.5 0.5 0.5 1"/></asset> (it need not be used).')
 
-    t = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "target")
-    if t < 0:
-        raise ArenaError(f"arena {src} has no target; add <site name=\"target\" .../> to <worldbody>.")
-
-    z = float(heights[0])
+def _shapes(m: mujoco.MjModel, d: mujoco.MjData, agents: list[int], z: float, src: str) -> dict:
+    """The obstacles (bodies named obstacle*, re-drawn per episode) and the static scenery (walls) in the agents'
+    plane, each round or square: the fields :class:`Arena` holds."""
     rounds, squares, static_r, static_s = [], [], [], []
     obstacle_bodies: dict[int, str] = {}  # body id -> its geom in the plane
     for g in range(m.ngeom):
@@ -464,7 +474,22 @@ def _check(m: mujoco.MjModel, xml: str, src: str) -> Arena:
     s_ids, s_pos, s_half, s_yaw = pack(squares, True)
     sr_ids, sr_pos, sr_rad = pack(static_r, False)
     ss_ids, ss_pos, ss_half, ss_yaw = pack(static_s, True)
+    return dict(round_geom=r_ids, round_pos=r_pos, round_radius=r_rad, square_geom=s_ids, square_pos=s_pos,
+                square_half=s_half, square_yaw=s_yaw, static_round_pos=sr_pos, static_round_radius=sr_rad,
+                static_square_pos=ss_pos, static_square_half=ss_half, static_square_yaw=ss_yaw,
+                static_geom=np.concatenate([sr_ids, ss_ids]).astype(np.int32))
 
+
+def _target(m: mujoco.MjModel, d: mujoco.MjData, src: str) -> dict:
+    """The target site."""
+    t = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "target")
+    if t < 0:
+        raise ArenaError(f"arena {src} has no target; add <site name=\"target\" .../> to <worldbody>.")
+    return dict(target_site=t, target_pos=d.site_xpos[t][:2].copy())
+
+
+def _numbers(m: mujoco.MjModel, src: str) -> dict:
+    """The <custom><numeric> numbers: the map, where obstacles, starts and the target are drawn."""
     map_size = _numeric(m, "map_size", 1, src=src)
     area = _numeric(m, "obstacle_area", 1, default=-1.0, src=src)
     size_range = _numeric(m, "obstacle_size_range", 2, default=(), src=src) or None
@@ -482,48 +507,21 @@ def _check(m: mujoco.MjModel, xml: str, src: str) -> Arena:
         raise ArenaError(f"arena {src}: target_margin must lie between 0 and map_size / 2.")
     if not 0 <= start_area < map_size / 2 or start_radius <= 0:
         raise ArenaError(f"arena {src}: start_area must lie in [0, map_size / 2) and start_radius be positive.")
+    return dict(map_size=map_size, obstacle_area=None if area < 0 else area, obstacle_size_range=size_range,
+                start_area=start_area, start_radius=start_radius, target_margin=target_margin)
 
-    return Arena(
-        path=src,
-        xml=xml,
-        sha256=hashlib.sha256(xml.encode()).hexdigest(),
-        model=m,
-        num_agents=n,
-        num_rays=len(ray_angle),
-        agent_body=np.array(agents, np.int32),
-        agent_radius=radius,
-        agent_height=z,
-        agent_home=home,
-        qpos_adr=qpos_adr,
-        dof_adr=dof_adr,
-        ctrl_adr=ctrl_adr,
-        gear=gear,
-        ctrl_limit=ctrl_limit,
-        agent_mass=mass,
-        ray_angle=ray_angle,
-        ray_offset=ray_offset,
-        ray_range=float(cutoffs[0]),
-        sensor_adr=sensor_adr,
-        timestep=float(m.opt.timestep),
-        map_size=map_size,
-        round_geom=r_ids,
-        round_pos=r_pos,
-        round_radius=r_rad,
-        square_geom=s_ids,
-        square_pos=s_pos,
-        square_half=s_half,
-        square_yaw=s_yaw,
-        static_round_pos=sr_pos,
-        static_round_radius=sr_rad,
-        static_square_pos=ss_pos,
-        static_square_half=ss_half,
-        static_square_yaw=ss_yaw,
-        static_geom=np.concatenate([sr_ids, ss_ids]).astype(np.int32),
-        target_site=t,
-        target_pos=d.site_xpos[t][:2].copy(),
-        obstacle_area=None if area < 0 else area,
-        obstacle_size_range=size_range,
-        start_area=start_area,
-        start_radius=start_radius,
-        target_margin=target_margin,
-    )
+
+def _check(m: mujoco.MjModel, xml: str, src: str) -> Arena:
+    """The arena contract (``assets/README.md``), element by element, in the order a reader meets them."""
+    agents = _agent_bodies(m, src)
+    _check_options(m, src)
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    joints = _agent_joints(m, d, agents, src)
+    rays = _rangefinders(m, d, agents, src)
+    target = _target(m, d, src)
+    z = float(d.xpos[agents][0, 2])
+    shapes = _shapes(m, d, agents, z, src)
+    return Arena(path=src, xml=xml, sha256=hashlib.sha256(xml.encode()).hexdigest(), model=m, num_agents=len(agents),
+                 agent_body=np.array(agents, np.int32), agent_height=z, agent_home=d.xpos[agents][:, :2].copy(),
+                 timestep=float(m.opt.timestep), **joints, **rays, **target, **shapes, **_numbers(m, src))
