@@ -5,6 +5,8 @@
 #
 #   bash benchmarks/gpu_jobs.sh program NAME [SECONDS]   # run or resume results/study.py's program NAME for at most
 #                                                        #   SECONDS (default 540), then copy its raw rows to $OUT
+#   bash benchmarks/gpu_jobs.sh compare NAME SECONDS ARGS...  # run (or resume) `training.compare ARGS` in $RUNS/NAME for
+#                                                        #   at most SECONDS, then copy its raw rows to $OUT/raw/NAME
 #   bash benchmarks/gpu_jobs.sh latency                  # one iteration of the paper's protocol under each option
 #   bash benchmarks/gpu_jobs.sh throughput               # training throughput at 1, 10 and 60 runs in one program
 #   bash benchmarks/gpu_jobs.sh env                      # env steps/s at large batches, beside the MuJoCo C loop
@@ -15,8 +17,9 @@
 # A program's raw rows come back as $OUT/raw.tgz: tar xzf raw.tgz -C results, then python results/build.py.
 set -uo pipefail
 mode="${1:-}"
-case "$mode" in program|latency|throughput|env) ;; *)
-  echo "usage: bash benchmarks/gpu_jobs.sh program NAME [SECONDS] | latency | throughput | env" >&2; exit 2;; esac
+case "$mode" in program|compare|latency|throughput|env) ;; *)
+  echo "usage: bash benchmarks/gpu_jobs.sh program NAME [SECONDS] | compare NAME SECONDS ARGS... | latency | throughput | env" >&2
+  exit 2;; esac
 OUT="${OUT:-gpu-out}"; RUNS="${RUNS:-runs/gpu}"
 mkdir -p "$OUT"
 if ! python3 -c "import mujoco.mjx" 2>/dev/null && [ -n "${WHEELS:-}" ]; then
@@ -36,6 +39,19 @@ case "$mode" in
     echo "study exited with $? (124: cut off; its last checkpoint stays in $RUNS for the next command)"
     tr '\r' '\n' < "$OUT/$name.log" | grep -v "it/s\|upd/s\|ep/s" | tail -12
     tar czf "$OUT/raw.tgz" -C "$OUT" raw ;;
+  compare)
+    name="${2:?compare needs a NAME for the run folder}"; seconds="${3:?compare needs SECONDS}"; shift 3
+    args=("$@")
+    if [ -e "$RUNS/$name/config.json" ]; then  # resume, keeping a --stop-after-episodes (not part of config.json)
+      args=(--resume); prev=""
+      for a in "$@"; do [ "$prev" = --stop-after-episodes ] && args+=(--stop-after-episodes "$a"); prev="$a"; done
+    fi
+    timeout $((seconds + 50)) python3 -m training.compare --run-dir "$RUNS/$name" --stop-after-seconds "$seconds" \
+      "${args[@]}" > "$OUT/$name.log" 2>&1
+    echo "$name: training.compare exited with $? (124: cut off; its last checkpoint stays in $RUNS/$name)"
+    tr '\r' '\n' < "$OUT/$name.log" | grep -v "it/s\|upd/s\|ep/s" | tail -8
+    python3 -c "import sys; sys.path.insert(0, 'results'); from pathlib import Path; import study
+study.copy_raw('$name', Path('$RUNS/$name'), Path('$OUT/raw'))" ;;
   latency)
     python3 benchmarks/iteration_latency.py --iterations 1000 --reps 3 --only-flags --scheduling CONCURRENT \
       --no-dot-merger --out "$OUT/latency.json" | tee "$OUT/latency.log" ;;

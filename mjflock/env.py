@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import warnings
 from typing import Any
 
 import jax
@@ -34,7 +35,7 @@ from mujoco import mjx
 
 from mjflock import rewards, sensors
 from mjflock.arena import Arena, ArenaError
-from mjflock.layout import Layout, Scene, draw_layout, draw_once, is_valid
+from mjflock.layout import Layout, Scene, draw_layout, draw_once, is_valid, target_blockers
 
 
 def force_vector(action: jax.Array) -> jax.Array:
@@ -167,6 +168,15 @@ class EnvConsts:
     obstacle_size_range: tuple[float, float] | None
 
 
+def reset_room(num_envs: int) -> int:
+    """How many envs :meth:`FlockEnv.step_autoreset_batch` resets per round: an eighth of the batch, at least 4.
+
+    Episodes of 10-100 steps end about one env in 10 to 100 per step; a round's fixed cost (its few hundred
+    small ops) outweighs its size on the CPU, so one round with room to spare beats several tight ones
+    (``benchmarks/reset_cost_cpu.md``)."""
+    return min(num_envs, max(4, num_envs // 8))
+
+
 _LAYOUT_RATES: dict[tuple, float] = {}  # FlockEnv._check_layouts: (MJCF sha256, params, samples) -> valid rate
 
 
@@ -219,6 +229,8 @@ class FlockEnv:
                                   f32(a.square_half), f32(a.square_yaw))
         self._static = Scene(f32(a.static_round_pos), f32(a.static_round_radius), f32(a.static_square_pos),
                              f32(a.static_square_half), f32(a.static_square_yaw))
+        self._target_blockers = target_blockers(self._static, a.map_size, a.target_margin,
+                                                self.default_params.target_clearance)
         self._consts = EnvConsts(self._radius, a.map_size, a.start_area, a.start_radius, a.target_margin,
                                  a.obstacle_area, a.obstacle_size_range)
         others = np.array([[j for j in range(a.num_agents) if j != i] for i in range(a.num_agents)],
@@ -252,16 +264,32 @@ class FlockEnv:
             keys = jax.random.split(jax.random.PRNGKey(0), samples)
 
             def one(k):
-                return is_valid(draw_once(k, self._arena_scene, self._consts, params), self._static, self._consts,
+                return is_valid(draw_once(k, self._arena_scene, self._consts, params, self._target_blockers), self._static,
+                                self._consts,
                                 params)
 
             _LAYOUT_RATES[memo] = float(jnp.mean(jax.jit(jax.vmap(one))(keys)))
         rate = _LAYOUT_RATES[memo]
-        if rate < 0.02:
+        self.layout_valid_rate = rate
+        """The share of single layout draws that start without a collision (``samples`` draws, fixed key). A draw
+        that does not is drawn again, and a batch of resets waits for its unluckiest env: below about 0.95
+        resets cost several draws (``benchmarks/reset_cost_cpu.md``; the arena guide says how to avoid it)."""
+        if rate < 0.5:
+            need = 2 * float(jnp.max(self._radius)) + float(params.start_separation)
+            room = need * (self.num_agents / 0.9069) ** 0.5 / 2  # the disk a triangular packing of the flock fills
+            # The lattice needs about 1.2x the packing's disk; a few agents (the i.i.d. draw) fit in less.
+            short = self._consts.start_radius < room * (1.2 if self.num_agents > 8 else 1.0)
+            hint = (f" (a start_radius of at least {1.2 * room:.2g} holds {self.num_agents} agents {need:.2g} apart, "
+                    f"it is {self._consts.start_radius:.2g})" if short else "")
             raise ArenaError(
-                f"arena {self.arena.path}: only {rate:.1%} of drawn layouts start without a collision; give the "
-                "agents room (a smaller start_radius or obstacle_size_range, a larger obstacle_area or map_size)."
+                f"arena {self.arena.path}: only {rate:.1%} of drawn layouts start without a collision, so resets "
+                f"would draw {1 / max(rate, 1e-3):.0f} layouts on average; give the agents room{hint}: a smaller "
+                "obstacle_size_range, a larger obstacle_area or map_size, walls clear of the start and the map's edge."
             )
+        if rate < 0.95:
+            warnings.warn(f"arena {self.arena.path}: {rate:.1%} of drawn layouts start without a collision; a reset "
+                          f"draws {1 / rate:.1f} layouts on average, and a batch waits for its unluckiest env (the arena "
+                          "guide, assets/README.md, says how to make resets cheap)", stacklevel=3)
 
     # ------------------------------------------------------------------ helpers
     def positions(self, state: State) -> jax.Array:
@@ -301,7 +329,7 @@ class FlockEnv:
         many future resets in one batched call and start episodes from them with :meth:`reset_from`.
         """
         params = self.default_params if params is None else params
-        return draw_layout(key, self._arena_scene, self._static, self._consts, params)
+        return draw_layout(key, self._arena_scene, self._static, self._consts, params, self._target_blockers)
 
     def reset(self, key: jax.Array, params: Params | None = None) -> State:
         """Draw a new layout from ``key`` and return the episode's first state."""
@@ -425,28 +453,25 @@ class FlockEnv:
                              params: Params | None = None) -> tuple[State, Step]:
         """``step_autoreset`` over a leading env axis; one key per call, split per env.
 
-        A reset draws a whole layout, which costs more than a step. With 64 envs or more, only the envs
-        whose episode ended are reset (up to an eighth of them at once; more fall back to resetting
-        all and selecting), which gives the same results as resetting every env and selecting.
-        Under an outer ``vmap`` the branch becomes a select and both sides run: vmap this with fewer
-        than 64 envs per program there.
+        Only the envs whose episode ended are reset: up to ``reset_room(num_envs)`` of them at a time, in as
+        many rounds as there are ended envs (a reset draws a layout, which costs a few steps; computing one
+        for every env and selecting would cost that at every step). The result is the one of resetting every
+        env from its own key and selecting. Under an outer ``vmap`` the rounds run for the env batch with
+        the most ended envs.
         """
         num = action.shape[0]
         keys = jax.random.split(key, num)
-        if num < 64:
-            return jax.vmap(self.step_autoreset, in_axes=(0, 0, 0, None))(keys, state, action, params)
         new, out = self.step_batch(state, action, params)
         done = out.terminated | out.truncated
-        room = num // 8
+        room = reset_room(num)
 
-        def some(new):
-            idx = jnp.nonzero(done, size=room, fill_value=num)[0]
+        def one_round(carry):
+            new, todo = carry
+            idx = jnp.nonzero(todo, size=room, fill_value=num)[0]
             fresh = jax.vmap(self.reset, in_axes=(0, None))(keys[jnp.minimum(idx, num - 1)], params)
-            return jax.tree.map(lambda n, f: n.at[idx].set(f, mode="drop"), new, fresh)
+            new = jax.tree.map(lambda n, f: n.at[idx].set(f, mode="drop"), new, fresh)
+            return new, todo.at[idx].set(False, mode="drop")
 
-        def every(new):
-            fresh = jax.vmap(self.reset, in_axes=(0, None))(keys, params)
-            return jax.tree.map(lambda f, n: jnp.where(done.reshape((num,) + (1,) * (n.ndim - 1)), f, n), fresh, new)
-
-        new = jax.lax.cond(done.sum() <= room, some, every, new)
+        # The first round always runs; more only where more than ``room`` envs ended in this step.
+        new, _ = jax.lax.while_loop(lambda c: c[1].any(), one_round, one_round((new, done)))
         return new, out.replace(obs=new.obs, info=dict(out.info, final_obs=out.obs))

@@ -2,14 +2,25 @@
 
 An episode never starts in collision: a draw that leaves any agent closer than
 ``Params.start_clearance`` to a shape, two agents overlapping, or the target inside a shape is
-drawn again (``lax.while_loop``). Each part is drawn from several candidates at once so that the
-loop almost never runs; ``mjflock.make`` refuses an arena whose layouts are rarely valid.
+drawn again (``lax.while_loop``). Each part is drawn valid by construction where it can be, so that
+the loop almost never runs (under ``vmap`` every env would wait for the unluckiest one):
+
+- the start: the paper's draw (up to 128 i.i.d. uniform candidates in the start disk, the first whose
+  agents are apart) and, where none is apart or the flock has more than 8 agents, agents on random
+  points of a randomly turned, shifted and jittered triangular lattice, apart by construction;
+- the target: off the static shapes (several candidates where walls come near the map's edge);
+- each drawn obstacle: the first of 8 candidates clear of the start and the target.
+
+On the paper's arena the layouts are those of the plain redraw for every key whose first draw had an
+i.i.d. start apart (99.96% of keys); ``mjflock.make`` reports the share of valid draws
+(``FlockEnv.layout_valid_rate``), warns below 95% and refuses below 50%.
 """
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from mjflock import sensors
@@ -19,6 +30,11 @@ _CANDIDATES = 8
 # 1.5 apart, one random start in 17 does), so the start gets many candidates: they are cheap, and a
 # redraw of the whole layout under vmap makes every env wait for the unluckiest one.
 _START_CANDIDATES = 128
+# Above this many agents the i.i.d. candidates are skipped: their pair checks grow as n^2 per candidate and
+# i.i.d. starts of a large flock are almost never apart (16 agents of radius 0.5 in a disk of radius 6: 0 in
+# 10,000), so the lattice draws every start.
+_IID_MAX_AGENTS = 8
+_TARGET_CANDIDATES = 8
 
 
 @struct.dataclass
@@ -44,22 +60,91 @@ class Layout:
     target: jax.Array  # (2,)
 
 
+def _uniform(key, shape, minval=0.0, maxval=1.0):
+    """``jax.random.uniform(key, shape, ...)``, drawn flat and reshaped: the same numbers (the counter is the
+    flat index), but under ``vmap`` a draw of several dimensions compiles to 3-4x slower code on the CPU."""
+    size = 1
+    for d in shape:
+        size *= d
+    return jax.random.uniform(key, (size,), minval=minval, maxval=maxval).reshape(shape)
+
+
 def _first_valid(valid, values):
     """values[i] for the first i where valid[i] (index 0 if none): valid (C,), values (C, ...)."""
     return values[jnp.argmax(valid)]
 
 
+def _pairs_apart(pos, agent_radius, separation):
+    """Whether every pair of agents is ``separation`` apart, per candidate: pos (C, n, 2) -> (C,).
+
+    Each pair once, on squared distances: on the CPU a third of the all-pairs norm's cost."""
+    n = agent_radius.shape[0]
+    if n < 2:
+        return jnp.ones(pos.shape[:-2], bool)
+    i, j = np.triu_indices(n, 1)
+    d = pos[..., i, :] - pos[..., j, :]
+    need = agent_radius[i] + agent_radius[j] + separation
+    return jnp.all(d[..., 0] ** 2 + d[..., 1] ** 2 >= need**2, axis=-1)
+
+
+def _lattice_grid(radius, min_spacing):
+    """Integer coordinates of a triangular lattice (numpy, (P, 2), in units of its spacing) that covers a disk of
+    ``radius`` wherever it is shifted by less than a cell, at any spacing of at least ``min_spacing``."""
+    m = int(np.ceil(radius / min_spacing)) + 2
+    i, k = np.meshgrid(np.arange(-m, m + 1), np.arange(-m, m + 1), indexing="ij")
+    pts = np.stack([i + k / 2, k * np.sqrt(3) / 2], axis=-1).reshape(-1, 2)
+    return pts[np.linalg.norm(pts, axis=-1) <= m]
+
+
+def lattice_spacing(n, radius, need):
+    """The start lattice's spacing and each agent's jitter, for ``n`` agents ``need`` apart in a disk of ``radius``.
+
+    Wider than ``need`` where the disk holds about twice the agents at that spacing, so that the start is not a
+    rigid grid; each agent then moves up to half the slack in a random direction, which keeps every pair
+    ``need`` apart. (numpy or jax numbers)"""
+    need = need * (1 + 1e-3)  # pairs exactly ``need`` apart would fail the check by a rounding
+    spacing = jnp.maximum(need, jnp.minimum(1.5 * need, radius * np.sqrt(np.pi / (np.sqrt(3) * n))))
+    return spacing, (spacing - need) / 2
+
+
+def _lattice_start(key, centre, radius, agent_radius, separation):
+    """``n`` agents on randomly chosen points of a randomly turned and shifted triangular lattice in the start
+    disk, each jittered: apart by construction wherever the disk holds ``n`` points (``mjflock.make`` checks)."""
+    n = agent_radius.shape[0]
+    need = 2 * jnp.max(agent_radius) + separation
+    spacing, jitter = lattice_spacing(n, radius, need)
+    grid = jnp.asarray(_lattice_grid(radius, 2 * float(np.min(np.asarray(agent_radius)))), jnp.float32)
+    k_turn, k_shift, k_pick, k_dir, k_len = jax.random.split(key, 5)
+    turn = jax.random.uniform(k_turn, (), maxval=2 * jnp.pi)
+    rot = jnp.array([[jnp.cos(turn), -jnp.sin(turn)], [jnp.sin(turn), jnp.cos(turn)]])
+    shift = _uniform(k_shift, (2,)) * jnp.array([1.0, np.sqrt(3) / 2])
+    pts = ((grid + shift) * spacing) @ rot.T
+    inside = jnp.sum(pts**2, axis=-1) <= (radius - jitter) ** 2
+    score = jnp.where(inside, _uniform(k_pick, (pts.shape[0],)), -1.0)
+    best, pick = jax.lax.top_k(score, n)
+    ang = _uniform(k_dir, (n,), maxval=2 * jnp.pi)
+    step = jitter * jnp.sqrt(_uniform(k_len, (n,)))
+    # Where the disk holds fewer than n points, the agents left over are put on its centre, on top of each
+    # other: the start is then not apart and the layout is drawn again (mjflock.make refuses such an arena).
+    pos = jnp.where((best >= 0)[:, None], pts[pick] + step[:, None] * jnp.stack([jnp.cos(ang), jnp.sin(ang)], -1),
+                    0.0)
+    return centre + pos
+
+
 def _draw_start(key, centre_area, radius, agent_radius, separation):
+    """The flock's start: up to ``_START_CANDIDATES`` i.i.d. uniform draws in the start disk, the first whose
+    agents are all apart (the paper's draw); where none is, a lattice start (:func:`_lattice_start`)."""
     n = agent_radius.shape[0]
     k_centre, k_r, k_a = jax.random.split(key, 3)
     centre = jax.random.uniform(k_centre, (2,), minval=-centre_area, maxval=centre_area)
-    r = radius * jnp.sqrt(jax.random.uniform(k_r, (_START_CANDIDATES, n)))
-    a = jax.random.uniform(k_a, (_START_CANDIDATES, n), maxval=2 * jnp.pi)
+    lattice = _lattice_start(jax.random.fold_in(key, 7), centre, radius, agent_radius, separation)
+    if n > _IID_MAX_AGENTS:  # an i.i.d. start of this many agents is almost never apart: the lattice alone
+        return lattice
+    r = radius * jnp.sqrt(_uniform(k_r, (_START_CANDIDATES, n)))
+    a = _uniform(k_a, (_START_CANDIDATES, n), maxval=2 * jnp.pi)
     pos = centre + jnp.stack([r * jnp.cos(a), r * jnp.sin(a)], axis=-1)  # (C, n, 2)
-    gap = jnp.linalg.norm(pos[:, :, None] - pos[:, None, :], axis=-1)
-    need = agent_radius[:, None] + agent_radius[None, :] + separation
-    ok = jnp.all((gap >= need) | jnp.eye(n, dtype=bool), axis=(1, 2))
-    return _first_valid(ok, pos)
+    ok = _pairs_apart(pos, agent_radius, separation)
+    return jnp.where(ok.any(), _first_valid(ok, pos), lattice)
 
 
 def _draw_target(key, map_size, margin):
@@ -78,12 +163,12 @@ def _draw_obstacles(key, arena_scene: Scene, area, size_range, start, target, ag
     keep_r = jnp.concatenate([agent_radius + clearance, jnp.array([target_clear])])
 
     def positions(k, m):
-        return jax.random.uniform(k, (m, _CANDIDATES, 2), minval=-area, maxval=area)
+        return _uniform(k, (m, _CANDIDATES, 2), minval=-area, maxval=area)
 
     def sizes(k, m, default):
         if size_range is None:
             return jnp.broadcast_to(default[:, None], (m, _CANDIDATES))
-        return jax.random.uniform(k, (m, _CANDIDATES), minval=size_range[0], maxval=size_range[1]) / 2
+        return _uniform(k, (m, _CANDIDATES), minval=size_range[0], maxval=size_range[1]) / 2
 
     mc = arena_scene.circle_pos.shape[0]
     c_pos = positions(k_rp, mc)
@@ -126,12 +211,42 @@ def layout_is_valid(layout: Layout, static: Scene, agent_radius, map_size, clear
     )
 
 
-def draw_once(key, arena_scene: Scene, consts, params) -> Layout:
-    """One draw of an episode layout, not yet checked (see :func:`is_valid`)."""
+def _draw_clear_target(key, static: Scene | None, map_size, margin, target_clear):
+    """The target (:func:`_draw_target` from ``key``), or where that one lies in a static shape, the first of
+    further candidates (keys ``fold_in(key, j)``) that does not: walls that cover parts of the map's edge (a
+    corridor) then cost no redraw of the whole layout."""
+    first = _draw_target(key, map_size, margin)
+    if static is None or static.circle_pos.shape[0] + static.box_pos.shape[0] == 0:
+        return first
+    more = jax.vmap(lambda j: _draw_target(jax.random.fold_in(key, j), map_size, margin))(
+        jnp.arange(1, _TARGET_CANDIDATES))
+    cands = jnp.concatenate([first[None], more], axis=0)
+    return _first_valid(sensors.clearance(cands, static) > target_clear, cands)
+
+
+def target_blockers(static: Scene, map_size, margin, target_clear) -> Scene | None:
+    """The static shapes a drawn target must be kept off, or None where none comes near any place the target can
+    be drawn (walls along the map's edge, as in the paper's arena): then the target needs no candidates.
+
+    Checked on points every 0.05 units along the four segments the target is drawn on, with a unit to spare (a
+    target_clearance raised later is still covered), so a shape that passes lies clear of every drawn target."""
+    if static.circle_pos.shape[0] + static.box_pos.shape[0] == 0:
+        return None
+    half = map_size / 2 - margin
+    along = np.arange(-half, half + 0.05, 0.05)
+    edge = np.full_like(along, half)
+    pts = np.concatenate([np.stack(p, -1) for p in ((edge, along), (-edge, along), (along, edge), (along, -edge))])
+    near = float(jnp.min(sensors.clearance(jnp.asarray(pts, jnp.float32), static))) <= target_clear + 1.0
+    return static if near else None
+
+
+def draw_once(key, arena_scene: Scene, consts, params, static: Scene | None = None) -> Layout:
+    """One draw of an episode layout, not yet checked (see :func:`is_valid`); ``static`` (the walls): the target
+    avoids them."""
     k_start, k_target, k_obst = jax.random.split(key, 3)
     start = _draw_start(k_start, consts.start_area, consts.start_radius, consts.agent_radius,
                         params.start_separation)
-    target = _draw_target(k_target, consts.map_size, consts.target_margin)
+    target = _draw_clear_target(k_target, static, consts.map_size, consts.target_margin, params.target_clearance)
     if consts.obstacle_area is None:
         obstacles = arena_scene
     else:
@@ -147,18 +262,22 @@ def is_valid(layout: Layout, static: Scene, consts, params):
                            params.start_separation, params.target_clearance)
 
 
-def draw_layout(key, arena_scene: Scene, static: Scene, consts, params) -> Layout:
+def draw_layout(key, arena_scene: Scene, static: Scene, consts, params, blockers: Scene | None = None) -> Layout:
     """Draw one valid episode layout; redraws (rarely) until it is valid.
 
     ``arena_scene`` holds the randomised obstacles as the MJCF places them, ``static`` the walls,
-    ``consts`` the arena's layout numbers (see :class:`mjflock.env.EnvConsts`).
+    ``consts`` the arena's layout numbers (see :class:`mjflock.env.EnvConsts`), ``blockers`` the static shapes
+    the target must avoid (:func:`target_blockers`). Each part of a draw is valid by construction where it can
+    be (the start on a lattice when no i.i.d. candidate is apart; the target off the walls; each obstacle off the
+    start and target), so on the gallery's arenas a redraw is needed in none of 10,000 draws; the loop remains
+    for arenas whose shapes leave the start no room.
     """
 
     def body(carry):
         i, _, _ = carry
-        layout = draw_once(jax.random.fold_in(key, i), arena_scene, consts, params)
+        layout = draw_once(jax.random.fold_in(key, i), arena_scene, consts, params, blockers)
         return i + 1, layout, is_valid(layout, static, consts, params)
 
-    first = draw_once(jax.random.fold_in(key, 0), arena_scene, consts, params)
+    first = draw_once(jax.random.fold_in(key, 0), arena_scene, consts, params, blockers)
     _, layout, _ = jax.lax.while_loop(lambda c: ~c[2], body, (jnp.int32(1), first, is_valid(first, static, consts, params)))
     return layout

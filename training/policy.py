@@ -14,16 +14,28 @@ from training.core.learner import Learner
 from training.core.runfolder import check_arena, read_config, run_arena
 
 
-def load_policy(run_dir, seed: int = 0, variant: str | None = None):
-    """``(env, policy_fn)`` for the run of ``seed`` (and ``variant``, default the folder's first) in a run folder.
+class Policies:
+    """Every run's noise-free actors of a run folder's latest checkpoint (:func:`load_policies`).
 
-    ``variant`` is a run's label, as metrics.jsonl writes it: ``pwd``, or ``pwd[input_scaling=none]`` for a
-    ``--sweep`` entry.
+    ``act(params, obs)`` with ``params = policies.params(i)`` is run ``i``'s policy: one compiled function serves
+    every run (the weights are an argument, not constants)."""
 
-    ``policy_fn(obs (..., n, obs_size)) -> action (..., n, 2)`` is the noise-free actor of the latest
-    checkpoint, jitted (one compile per observation shape). Refuses a folder without config.json or
-    checkpoint, a seed it does not hold, or an arena file changed since the run was trained.
-    """
+    def __init__(self, run_dir: Path, env, learner, labels, actors, forms):
+        self.run_dir, self.env, self.learner, self.labels = run_dir, env, learner, labels
+        self._actors, self._forms = actors, forms
+
+    def params(self, index: int):
+        return jax.tree.map(lambda x: x[index], (self._actors, self._forms))
+
+    def act(self, params, obs):
+        actor, form = params
+        return self.learner.act(actor, obs, form)
+
+
+def load_policies(run_dir) -> Policies:
+    """The actors of every run of a run folder (see :class:`Policies`); ``labels`` are ``(variant label, seed)``.
+
+    Refuses a folder without config.json or checkpoint, or an arena file changed since the run was trained."""
     run_dir = Path(run_dir)
     path = run_dir / "config.json"
     if not path.exists():
@@ -31,10 +43,6 @@ def load_policy(run_dir, seed: int = 0, variant: str | None = None):
     record = read_config(run_dir)
     cfg = config_from_json(record, str(path))
     runs = program_runs(cfg)
-    labels = [(r.label, r.seed) for r in runs]
-    variant = runs[0].label if variant is None else variant
-    if (variant, seed) not in labels:
-        raise ValueError(f"{run_dir} holds runs {labels}, not variant {variant!r} with seed {seed}.")
     env = mjflock.make(run_arena(run_dir, record))
     check_arena(run_dir, env)
     learner = Learner(env, cfg.learner)
@@ -48,6 +56,22 @@ def load_policy(run_dir, seed: int = 0, variant: str | None = None):
     template = jax.eval_shape(jax.vmap(learner.init), keys, switches, forms).nets.actor
     actors = checkpoint.load_part(run_dir / "checkpoints" / "state.npz", template, ".nets.actor",
                                   oldest=checkpoint.ACTORS_SINCE)
-    index = labels.index((variant, seed))
-    actor, form = jax.tree.map(lambda x: x[index], (actors, forms))
-    return env, jax.jit(learner.policy_fn(actor, form))
+    return Policies(run_dir, env, learner, [(r.label, r.seed) for r in runs], actors, forms)
+
+
+def load_policy(run_dir, seed: int = 0, variant: str | None = None):
+    """``(env, policy_fn)`` for the run of ``seed`` (and ``variant``, default the folder's first) in a run folder.
+
+    ``variant`` is a run's label, as metrics.jsonl writes it: ``pwd``, or ``pwd[input_scaling=none]`` for a
+    ``--sweep`` entry.
+
+    ``policy_fn(obs (..., n, obs_size)) -> action (..., n, 2)`` is the noise-free actor of the latest
+    checkpoint, jitted (one compile per observation shape). Refuses a folder without config.json or
+    checkpoint, a seed it does not hold, or an arena file changed since the run was trained.
+    """
+    policies = load_policies(run_dir)
+    variant = policies.labels[0][0] if variant is None else variant
+    if (variant, seed) not in policies.labels:
+        raise ValueError(f"{run_dir} holds runs {policies.labels}, not variant {variant!r} with seed {seed}.")
+    params = policies.params(policies.labels.index((variant, seed)))
+    return policies.env, jax.jit(lambda obs: policies.act(params, obs))

@@ -173,7 +173,8 @@ def test_infeasible_layout_is_refused_before_training():
                   '<numeric name="obstacle_size_range" data="20 22"/>')
     mjflock.load_arena(xml)  # the arena itself is well-formed
     for _ in range(2):  # the second make reads the rate computed by the first, and refuses alike
-        with pytest.raises(mjflock.ArenaError, match=r"only \d+\.\d% of drawn layouts start without a collision; give"):
+        with pytest.raises(mjflock.ArenaError, match=r"only \d+\.\d% of drawn layouts start without a collision, so "
+                                                     r"resets would draw \d+ layouts on average; give the agents room: a "):
             mjflock.make(xml)
 
 

@@ -190,9 +190,9 @@ def test_params_are_traced_without_recompiling(env):
     assert not np.allclose(r1, r2)
 
 
-@pytest.mark.slow  # a second env path compiled beside the first: behind the marker for CI's 15 minutes
+@pytest.mark.slow  # 64 envs and random actions compiled beside the default run's 8 (tests/mjflock/test_layout.py)
 def test_batched_autoreset_resets_only_ended_envs_with_the_same_result(env):
-    # 64 envs take the path that resets only the ended ones; the per-env function is the reference.
+    # 64 envs under random actions, resets in rounds of 8; the per-env function is the reference.
     num = 64
 
     def roll(step):

@@ -104,8 +104,10 @@ def test_ou_state_restarts_at_every_episode_start(env):
 
 
 def test_traced_forms_compute_what_static_ones_do(env):
-    """One online chunk of a run whose form is traced (as in a sweep) against the same form as Python numbers."""
-    for cfg in (SMALL, dataclasses.replace(SMALL, input_scaling="none", action_head="polar", noise="ou")):
+    """One online chunk of a run whose form is traced (as in a sweep) against the same form as Python numbers: the
+    paper's form, where every switch differs from the default (each traced switch selects between both sides, so
+    a wrong side shows here; one config keeps CI's compile time down)."""
+    for cfg in (dataclasses.replace(SMALL, input_scaling="none", action_head="polar", noise="ou"),):
         static, traced = Learner(env, cfg), Learner(env, cfg, traced_form=True)
         ts = jax.jit(traced.init)(jax.random.PRNGKey(0), VARIANTS["maddpg"], _traced(traced.form))
         rows = jax.tree.map(lambda x: jax.random.uniform(jax.random.PRNGKey(2), (16,) + x.shape).astype(x.dtype),

@@ -78,6 +78,7 @@ def test_sample_first_leaves_the_new_transition_out_of_its_own_update(env, sampl
     assert _same(a.nets, b.nets) == sample_first
 
 
+@pytest.mark.slow  # for CI's 15 minutes: an online chunk compiled for this test alone
 def test_online_chunk_statistics_add_up(env):
     """The chunk's carried sums agree with the state: episodes ended, successes among them, losses where it learned."""
     cfg = LearnerConfig(hidden=(8,), buffer_size=500, num_envs=8, learning_starts=100)
@@ -218,6 +219,7 @@ def test_with_action_is_a_slice_update_written_as_a_select(env):
             np.testing.assert_array_equal(got, exp)
 
 
+@pytest.mark.slow  # for CI's 15 minutes: an online chunk compiled for this test alone
 def test_critic_warmup_holds_the_actors_for_its_first_online_updates(env):
     """With ``critic_warmup`` 3 after 5 pretraining updates, the first three online updates train the critics
     only; the fourth moves the actors too (without a warm-up the first does: the other tests' chunks)."""

@@ -1,8 +1,11 @@
-"""The learning check: pretraining alone on the standard demonstrations (about 2 minutes on the 2-core CPU)."""
+"""The learning check: pretraining alone on the standard demonstrations (about 4 minutes of a 2-core CPU): behind
+the slow marker, for CI's 15 minutes. The default run pins each method's losses to hand-computed values
+(``test_method_losses.py``), which a wrong algorithm fails in seconds."""
 
 from functools import partial
 
 import jax
+import pytest
 
 import mjflock
 from training.core.interact import evaluate
@@ -13,6 +16,7 @@ from training.variants import VARIANTS
 PRETRAIN_UPDATES = 20_000
 
 
+@pytest.mark.slow
 def test_pretraining_on_standard_demonstrations_reaches_0_6_success():
     """PwD-MARL's pretraining alone (actor and critic, the paper's losses) on 3,000 standard APF
     episodes: the cloned policy succeeds in at least 60% of 1,000 fresh noise-free episodes.

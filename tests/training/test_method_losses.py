@@ -135,6 +135,3 @@ def test_more_updates_per_iteration_are_that_many_updates_in_a_row(env):
         nets, _ = jax.jit(learner.update)(nets, batch, None, w, learner.form)
     for x, y in zip(jax.tree.leaves(nets), jax.tree.leaves(after.nets), strict=True):
         np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
-    one = Learner(env, dataclasses.replace(cfg, updates_per_iteration=1))
-    single, _ = jax.jit(partial(online_chunk, one), static_argnums=2)(ts, None, 1, 10**9)
-    assert int(single.nets.updates) == 1

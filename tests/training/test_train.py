@@ -571,3 +571,19 @@ def test_a_chunk_without_ended_episodes_has_no_episode_statistics(program, tmp_p
     rows = two._rows("train", ts, charts, {"phase": "online"})
     assert [r["charts/success_rate"] for r in rows] == [None, 0.75]
     assert json.loads(json.dumps(rows[0]))["charts/episode_length"] is None
+
+
+def test_evaluate_scores_every_run_on_another_arena_and_refuses_another_flock(uninterrupted, tmp_path, capsys):
+    from training import evaluate
+    _, run_dir = uninterrupted
+    result = evaluate.evaluate_folder(run_dir, "dense", episodes=4, progress=False)
+    assert {m["algo"] for m in result["methods"]} == set(VARIANTS) and result["arena"].endswith("dense.xml")
+    # Each run's numbers are its own policy's: the methods' differ.
+    scores = {(r["algo"], r["seed"]): (r["success_rate"], r["return"]) for r in result["runs"]}
+    assert len(scores) == len(result["runs"]) and scores[("pwd", 0)] != scores[("maddpg", 0)]
+    with pytest.raises(ValueError, match=r"has 6 agents with 21 observations each, but the policies .* 3 agents"):
+        evaluate.evaluate_folder(run_dir, "swarm6", episodes=4, progress=False)
+    out = tmp_path / "scores.json"
+    assert evaluate.main([str(run_dir), "--episodes", "2", "--out", str(out)]) == 0
+    assert json.loads(out.read_text())["episodes"] == 2 and "| pwd |" in capsys.readouterr().out
+    assert evaluate.main([str(run_dir), "--episodes", "2", "--out", str(out)]) == 2  # an existing file is kept

@@ -1,0 +1,129 @@
+"""What an auto-reset costs against a plain step, per arena: the gallery, and generated arenas of 3 to 64 agents.
+
+    python -m benchmarks.reset_cost                       # 2-core CPU: 512 envs
+    python -m benchmarks.reset_cost --envs 32768 --out FILE.md  # one GPU at a large batch
+
+Per arena: ``env.step_batch`` against ``env.step_autoreset_batch`` over the same random actions in [-1, 1], each
+a ``lax.scan`` of 16 steps, timed after a warm-up (median of ``--reps``); and one ``jax.vmap(env.draw)`` over
+``--envs`` keys. "valid draws" is ``mjflock.make``'s check: the share of single layout draws that start without a
+collision (a draw that does not is drawn again).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import platform
+import statistics
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+import mjflock
+from mjflock import arenas
+
+STEPS = 16
+
+
+def generated(agents: int) -> str:
+    """A flock of ``agents`` in an arena like the paper's (walls, 5 round and 5 square obstacles of 3-5 units): the
+    start disk twice the radius of the tightest packing of the agents' start disks (the paper's 1.5 for 3), and
+    the obstacles and map grown with it."""
+    need = 2 * 0.2 + mjflock.Params().start_separation
+    radius = max(1.5, float(2 * need / 2 * (agents / 0.9069) ** 0.5))
+    area = max(12.0, 2 * radius + 6)
+    return arenas.build(agents=agents, start_radius=radius, obstacle_area=area, map_size=max(36.0, 2 * area + 12))
+
+
+def arena_list(which: list[str]) -> list[tuple[str, str]]:
+    rows = []
+    for name in which:
+        if name.startswith("agents"):
+            rows.append((f"generated, {name[6:]} agents", generated(int(name[6:]))))
+        elif name == "tight":
+            rows.append(("tight start: the paper's arena, start radius 1.0", arenas.build(start_radius=1.0)))
+        else:
+            rows.append((name, name))
+    return rows
+
+
+def timed(calls: list, reps: int) -> list[float]:
+    """Median seconds of each ``(fn, *args)``, their runs interleaved so that a slow spell of a shared machine
+    falls on all of them alike."""
+    for fn, *args in calls:
+        jax.block_until_ready(fn(*args))
+    times = [[] for _ in calls]
+    for _ in range(reps):
+        for t, (fn, *args) in zip(times, calls, strict=True):
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(*args))
+            t.append(time.perf_counter() - t0)
+    return [statistics.median(t) for t in times]
+
+
+def measure(source: str, num: int, reps: int) -> dict:
+    env = mjflock.make(source)
+    n = env.num_agents
+    state = env.reset_batch(jax.random.PRNGKey(0), num)
+
+    def actions(k):
+        return jax.random.uniform(k, (num, n, 2), minval=-1.0, maxval=1.0)
+
+    @jax.jit
+    def plain(state, key):
+        def body(s, k):
+            s, out = env.step_batch(s, actions(k))
+            return s, out.terminated | out.truncated
+        return jax.lax.scan(body, state, jax.random.split(key, STEPS))
+
+    @jax.jit
+    def autoreset(state, key):
+        def body(s, k):
+            k_act, k_reset = jax.random.split(k)
+            s, out = env.step_autoreset_batch(k_reset, s, actions(k_act))
+            return s, out.terminated | out.truncated
+        return jax.lax.scan(body, state, jax.random.split(key, STEPS))
+
+    draw = jax.jit(jax.vmap(env.draw))
+    key = jax.random.PRNGKey(1)
+    keys = jax.random.split(key, num)
+    t_plain, t_auto, t_draw = timed([(plain, state, key), (autoreset, state, key), (draw, keys)], reps)
+    _, done = autoreset(state, key)
+    return dict(agents=n, valid=env.layout_valid_rate, step=num * STEPS / t_plain, auto=num * STEPS / t_auto,
+                draws=num / t_draw, ended=float(jnp.mean(done)))
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--envs", type=int, default=512)
+    ap.add_argument("--reps", type=int, default=15)
+    ap.add_argument("--arenas", nargs="+", default=["flocking", "dense", "corridor", "wide_rays", "swarm6", "tight",
+                                                    "agents3", "agents8", "agents16", "agents32", "agents64"],
+                    help="shipped names, 'tight', or agentsN (a generated arena of N agents)")
+    ap.add_argument("--out", type=Path, help="also write the table here (Markdown)")
+    args = ap.parse_args(argv)
+    device = jax.devices()[0]
+    lines = [
+        f"Command: `python -m benchmarks.reset_cost --envs {args.envs}`  ",
+        f"Date: {datetime.date.today()}; device: {device.device_kind} ({device.platform}), "
+        f"{platform.processor() or platform.machine()}; jax {jax.__version__}; {args.envs} envs, scans of {STEPS} "
+        "steps, random actions in [-1, 1]",
+        "",
+        "| arena | agents | valid draws | step/s | with auto-reset | ratio | ended per env-step | draws/s |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    print("\n".join(lines), flush=True)
+    for label, source in arena_list(args.arenas):
+        r = measure(source, args.envs, args.reps)
+        line = (f"| {label} | {r['agents']} | {r['valid']:.1%} | {r['step']:.3g} | {r['auto']:.3g} | "
+                f"{r['auto'] / r['step']:.2f} | {r['ended']:.3f} | {r['draws']:.3g} |")
+        print(line, flush=True)
+        lines.append(line)
+    if args.out:
+        args.out.write_text("# Auto-reset against a plain step\n\n" + "\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    main()
