@@ -90,7 +90,7 @@ def _homes(spec: ArenaSpec) -> np.ndarray:
                      for i in range(spec.agents)])
 
 
-def _obstacle_homes(count: int, y: float, span: float) -> list[float]:
+def _obstacle_homes(count: int, span: float) -> list[float]:
     if count == 1:
         return [0.0]
     return [-span + 2 * span * i / (count - 1) for i in range(count)]
@@ -133,7 +133,7 @@ def build_spec(spec: ArenaSpec = ArenaSpec()) -> mujoco.MjSpec:
     area = spec.obstacle_area if spec.obstacle_area is not None else half - spec.obstacle_size
     span, row = min(10.0, 0.85 * area), min(6.0, 0.5 * area)
     for kind, count, y in (("round", spec.round_obstacles, row), ("square", spec.square_obstacles, -row)):
-        for i, x in enumerate(_obstacle_homes(count, y, span)):
+        for i, x in enumerate(_obstacle_homes(count, span)):
             body = wb.add_body(name=f"obstacle_{kind}{i}", pos=[x, y, 1])
             if kind == "round":
                 body.add_geom(name=f"obstacle_{kind}{i}", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[r, 1, 0],
@@ -142,7 +142,6 @@ def build_spec(spec: ArenaSpec = ArenaSpec()) -> mujoco.MjSpec:
                 body.add_geom(name=f"obstacle_{kind}{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=[r, r, 1],
                               material="obstacle", group=0)
 
-    rays = _ray_directions(spec)  # directions are written by build(): see there
     for i, (x, y) in enumerate(_homes(spec)):
         body = wb.add_body(name=f"agent{i}", pos=[x, y, spec.agent_radius])
         for axis, vec in (("x", [1, 0, 0]), ("y", [0, 1, 0])):
@@ -150,7 +149,7 @@ def build_spec(spec: ArenaSpec = ArenaSpec()) -> mujoco.MjSpec:
                            limited=mujoco.mjtLimited.mjLIMITED_FALSE)
         body.add_geom(name=f"agent{i}", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[spec.agent_radius, 0, 0],
                       mass=spec.agent_mass, material="agent", group=1)
-        for k in range(len(rays)):
+        for k in range(spec.rays):  # each ray's direction is written by build(): see there
             body.add_site(name=f"agent{i}_rf{k}", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.02, 0, 0],
                           rgba=[1, 1, 0, 0.5], group=3)
     for i in range(spec.agents):

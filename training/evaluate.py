@@ -28,6 +28,8 @@ from training.policy import load_policies
 def evaluate_folder(run_dir, arena: str | None = None, episodes: int = 1000, key: int = 12345,
                     progress: bool = True) -> dict:
     """Per run ``{label, seed, metrics}`` and per method the summary over seeds, on ``arena`` (default: the run's)."""
+    if episodes < 1:
+        raise ValueError(f"--episodes must be at least 1 (it is {episodes}).")
     policies = load_policies(run_dir)
     env = policies.env if arena is None else mjflock.make(arena)
     trained = policies.env
@@ -36,8 +38,6 @@ def evaluate_folder(run_dir, arena: str | None = None, episodes: int = 1000, key
             f"arena {env.arena.path} has {env.num_agents} agents with {env.obs_size} observations each, but the "
             f"policies of {run_dir} were trained for {trained.num_agents} agents with {trained.obs_size} "
             f"({trained.num_rays} rays): pick an arena with as many agents and rays (mjflock.arenas.build makes one).")
-    if episodes < 1:
-        raise ValueError(f"--episodes must be at least 1 (it is {episodes}).")
     bar = None
     if progress:
         from tqdm import tqdm
