@@ -65,6 +65,31 @@ def test_the_action_head_decides_outputs_actions_and_what_the_critic_takes(env):
     assert dataclasses.replace(polar.form, polar=0.0) == cart.form
 
 
+def test_the_signed_polar_head_puts_no_force_at_the_tanh_centre(env):
+    """'polar_signed': the same tanh head as 'polar', read as a signed magnitude along the angle."""
+    signed = Learner(env, dataclasses.replace(SMALL, action_head="polar_signed"))
+    y = 3 * jax.random.normal(jax.random.PRNGKey(0), (64, env.num_agents, 2))
+    np.testing.assert_array_equal(signed._head(y, signed.form), polar_head(y))
+    # By hand: (m, angle / pi) -> m (cos, sin)(pi angle / pi), clipped to [-1, 1]^2 first.
+    u = jnp.array([[0.0, 0.7], [0.5, 0.0], [-0.5, 0.0], [0.8, 0.5], [1.5, -0.5], [-1.0, 1.0]])
+    force = np.array([[0.0, 0.0], [0.5, 0.0], [-0.5, 0.0], [0.0, 0.8], [0.0, -1.0], [1.0, 0.0]])
+    np.testing.assert_allclose(force_vector(signed.action_of(u, signed.form)), force, atol=1e-6)
+    # An env action's output has m >= 0 and means the same force again.
+    a = jax.random.uniform(jax.random.PRNGKey(1), (32, 2), minval=-1.0, maxval=1.0)
+    back = signed.output_of(a, signed.form)
+    assert np.all(np.asarray(back[:, 0]) >= 0)
+    np.testing.assert_allclose(force_vector(signed.action_of(back, signed.form)), force_vector(a), atol=1e-5)
+    # The gradient of |F| in the network's magnitude number is largest at no force (the 'polar' reading's least).
+    def force_size(head, y0):
+        u = head._head(jnp.stack([y0, jnp.zeros_like(y0)]), head.form)
+        return jnp.linalg.norm(force_vector(head.action_of(u, head.form)) + 1e-9)
+    polar = Learner(env, dataclasses.replace(SMALL, action_head="polar"))
+    zero_signed, zero_polar = 0.0, -20.0  # where each head puts (about) no force
+    assert force_size(signed, jnp.float32(zero_signed)) < 1e-6 and force_size(polar, jnp.float32(zero_polar)) < 1e-6
+    assert abs(float(jax.grad(partial(force_size, signed))(jnp.float32(0.01)))) > 0.99
+    assert abs(float(jax.grad(partial(force_size, polar))(jnp.float32(-3.0)))) < 0.01
+
+
 def test_ou_noise_follows_its_recursion_and_gaussian_noise_has_no_state(env):
     ou = Learner(env, dataclasses.replace(SMALL, noise="ou", ou_theta=0.25, ou_sigma=0.5))
     gauss = Learner(env, SMALL)

@@ -22,7 +22,8 @@ from flax import struct
 from mjflock.env import FlockEnv, Params, action_from_force, force_vector
 from training.core import buffer as rb
 from training.core import losses, optim
-from training.core.networks import Actor, Critic, cartesian_head, init_agents, polar_head
+from training.core.networks import (Actor, Critic, cartesian_head, init_agents, polar_head, signed_polar_force,
+                                    signed_polar_of_action)
 
 LOSS_METRICS = ("loss/critic", "loss/td", "loss/actor", "loss/pg", "loss/bc", "loss/qfilter_kept")
 """The losses an update reports, each the mean over agents, in the order of :meth:`Learner.update`'s vector."""
@@ -61,11 +62,15 @@ class LearnerConfig:
     """What the networks see. 'none': raw observations (the paper mentions no normalisation). 'fixed' (ours):
     each group of the observation divided by the length it matters at (``Learner.__init__`` says which and
     why). Buffers keep raw observations either way."""
-    action_head: Literal["cartesian", "polar"] = "cartesian"
-    """What the actor outputs and the critic takes. 'polar' (the paper: "the magnitude and angle of the
-    force"): the env's action itself, (magnitude, angle / pi) in [-1, 1]^2 through a tanh, as DDPG bounds its
-    actions; BC compares such actions. 'cartesian' (ours): a force on the unit disk, which the env's action
-    is made from (``networks.cartesian_head`` says why); the critic and BC see forces."""
+    action_head: Literal["cartesian", "polar", "polar_signed"] = "cartesian"
+    """What the actor outputs and the critic takes. The paper's actors output "the magnitude and angle of the
+    force", (magnitude, angle / pi) in [-1, 1]^2 through a tanh, as DDPG bounds its actions, and BC compares
+    such outputs; the paper does not say what the magnitude's number means. 'polar': the env's action, whose
+    magnitude is ``(m + 1) / 2`` of the largest force, no force at m = -1 (where the tanh is flat).
+    'polar_signed': a signed magnitude, ``m`` of the largest force along the angle (against it where m < 0),
+    no force at m = 0 (``networks.signed_polar_force`` says why). 'cartesian' (ours): a force on the unit
+    disk, which the env's action is made from (``networks.cartesian_head`` says why); the critic and BC see
+    forces."""
     noise: Literal["gaussian", "ou"] = "gaussian"
     """Exploration noise, added to the actor's output (a polar action or a force, by ``action_head``).
     'gaussian' (ours): independent, std ``noise_start`` decaying linearly to ``noise_end`` over the episodes
@@ -118,7 +123,8 @@ class LearnerConfig:
             (self.updates_per_iteration >= 0, "updates_per_iteration must be >= 0"),
             (self.learning_starts >= 0, "learning_starts must be >= 0"),
             (self.input_scaling in ("fixed", "none"), "input_scaling must be 'fixed' or 'none'"),
-            (self.action_head in ("cartesian", "polar"), "action_head must be 'cartesian' or 'polar'"),
+            (self.action_head in ("cartesian", "polar", "polar_signed"),
+             "action_head must be 'cartesian', 'polar' or 'polar_signed'"),
             (self.noise in ("gaussian", "ou"), "noise must be 'gaussian' or 'ou'"),
             (self.noise_start >= 0 and self.noise_end >= 0, "noise_start and noise_end must be >= 0"),
             (0 <= self.ou_theta <= 1 and self.ou_sigma >= 0, "ou_theta must lie in [0, 1] and ou_sigma be >= 0"),
@@ -185,7 +191,9 @@ class Form:
     scaled: Any
     """1: ``input_scaling`` 'fixed'; 0: raw inputs."""
     polar: Any
-    """1: ``action_head`` 'polar'; 0: Cartesian forces."""
+    """1: ``action_head`` 'polar' (the env's action); 0: another head."""
+    signed: Any
+    """1: ``action_head`` 'polar_signed' (a signed magnitude and an angle); 0: another head."""
     ou: Any
     """1: ``noise`` 'ou'; 0: Gaussian."""
     noise_start: Any
@@ -201,6 +209,7 @@ class Form:
     def of(cls, cfg: LearnerConfig) -> Form:
         """The form of ``cfg``, as Python numbers (``jax.tree.map(jnp.stack, ...)`` batches several)."""
         return cls(scaled=float(cfg.input_scaling == "fixed"), polar=float(cfg.action_head == "polar"),
+                   signed=float(cfg.action_head == "polar_signed"),
                    ou=float(cfg.noise == "ou"), noise_start=cfg.noise_start, noise_delta=cfg.noise_end - cfg.noise_start,
                    ou_theta=cfg.ou_theta, ou_sigma=cfg.ou_sigma, eval_noise=float(cfg.eval_noise == "exploring"),
                    learning_starts=int(cfg.learning_starts))
@@ -332,17 +341,21 @@ class Learner:
 
     @staticmethod
     def _head(y, form: Form):
-        return pick(form.polar, lambda: polar_head(y), lambda: cartesian_head(y))
+        return pick(form.polar + form.signed, lambda: polar_head(y), lambda: cartesian_head(y))
 
     @staticmethod
     def action_of(u, form: Form):
-        """The env's action from actor outputs ``u`` (noise added or not): clipped, or the action of a force."""
-        return pick(form.polar, lambda: jnp.clip(u, -1.0, 1.0), lambda: action_from_force(u))
+        """The env's action from actor outputs ``u`` (noise added or not): ``u`` clipped ('polar'), or the
+        action of the force ``u`` means ('polar_signed': a signed magnitude and an angle; else a force)."""
+        return pick(form.polar, lambda: jnp.clip(u, -1.0, 1.0),
+                    lambda: action_from_force(pick(form.signed, lambda: signed_polar_force(u), lambda: u)))
 
     @staticmethod
     def output_of(action, form: Form):
-        """What an env action is in the actors' output space: itself ('polar'), or the force it means."""
-        return pick(form.polar, lambda: action, lambda: force_vector(action))
+        """What an env action is in the actors' output space: itself ('polar'), its magnitude and angle
+        ('polar_signed', the magnitude >= 0), or the force it means."""
+        return pick(form.polar, lambda: action,
+                    lambda: pick(form.signed, lambda: signed_polar_of_action(action), lambda: force_vector(action)))
 
     def _q(self, critic_params, obs, u, form: Form):
         """Q_i from actor-scaled joint observations (the critic rescales the other agents' positions)."""

@@ -99,11 +99,31 @@ def cartesian_head(y):
 
 
 def polar_head(y):
-    """The env's action itself, (magnitude, angle / pi) in [-1, 1]^2: ``tanh(y)``, as DDPG bounds its actions.
+    """(magnitude, angle / pi) in [-1, 1]^2: ``tanh(y)``, as DDPG bounds its actions.
 
-    The paper's: its actors output "the magnitude and angle of the force".
+    The paper's: its actors output "the magnitude and angle of the force". What the magnitude's number means
+    is the head's reading (``LearnerConfig.action_head``): the env's action, where -1 is no force
+    (:func:`polar_action`), or a signed magnitude, where 0 is no force (:func:`signed_polar_force`).
     """
     return jnp.tanh(y)
+
+
+def signed_polar_force(u):
+    """The force (..., 2) that a signed magnitude and an angle ``u = (m, angle / pi)`` mean: ``m`` along the
+    angle, a negative ``m`` pushing the other way; ``u`` is clipped to [-1, 1]^2 first.
+
+    With the env's own action, magnitude ``(a_0 + 1) / 2``, no force lies at ``a_0 = -1``, where the tanh has
+    no slope: r_stab = -|F| pushes every actor there early in training, and its gradient cannot bring it back
+    (``docs/results.md``). Here no force lies at the tanh's centre, where its slope is largest.
+    """
+    u = jnp.clip(u, -1.0, 1.0)
+    angle = jnp.pi * u[..., 1]
+    return u[..., :1] * jnp.stack([jnp.cos(angle), jnp.sin(angle)], axis=-1)
+
+
+def signed_polar_of_action(action):
+    """The signed magnitude and angle ``(m, angle / pi)`` with ``m >= 0`` that mean the env's ``action``."""
+    return jnp.stack([(action[..., 0] + 1.0) / 2.0, action[..., 1]], axis=-1)
 
 
 class Critic(nn.Module):
