@@ -33,7 +33,7 @@ import numpy as np
 from flax import struct
 from mujoco import mjx
 
-from mjflock import rewards, sensors
+from mjflock import rewards, sensors, spaces
 from mjflock.arena import Arena, ArenaError
 from mjflock.layout import Layout, Scene, draw_layout, draw_once, is_valid, target_blockers
 
@@ -322,6 +322,17 @@ class FlockEnv:
         return hit_shape | hit_agent | outside
 
     # ------------------------------------------------------------------ API
+    def observation_space(self, params: Params | None = None) -> spaces.Box:
+        """The space of ``reset``'s and ``step``'s observations: shape ``(num_agents, obs_size)``, bounds from the
+        arena and ``params`` (:func:`mjflock.spaces.observation_bounds`)."""
+        one = spaces.agent_observation_space(self.arena, self.default_params if params is None else params)
+        return spaces.Box(np.tile(one.low, (self.num_agents, 1)), np.tile(one.high, (self.num_agents, 1)))
+
+    def action_space(self, params: Params | None = None) -> spaces.Box:
+        """The space of ``step``'s actions: shape ``(num_agents, 2)`` in ``[-1, 1]`` (force magnitude, world angle;
+        values outside are clipped to it)."""
+        return spaces.Box(-1.0, 1.0, (self.num_agents, self.action_size))
+
     def draw(self, key: jax.Array, params: Params | None = None) -> Layout:
         """Draw one episode's layout (obstacles, start, target) from ``key``: the costly part of a reset.
 

@@ -31,6 +31,7 @@ except ImportError as e:
 from mjflock import resolve_arena
 from mjflock.arena import Arena
 from mjflock.env import FlockEnv, Params
+from mjflock.spaces import observation_bounds
 
 _ENVS: dict[tuple, FlockEnv] = {}
 _JITTED: dict[tuple, tuple[Callable, Callable]] = {}
@@ -53,22 +54,6 @@ def compiled(arena: Arena, params: Params | None = None) -> tuple[FlockEnv, Call
         # Any env of this arena will do: with params passed explicitly they differ in nothing else.
         _JITTED[arena_key] = (env.reset, env.step)  # FlockEnv's entry points come jitted
     return env, *_JITTED[arena_key]
-
-
-def observation_bounds(arena: Arena, params: Params) -> tuple[np.ndarray, np.ndarray]:
-    """Per-agent observation bounds ``(low, high)``, each of shape ``(obs_size,)``, float32.
-
-    Positions lie inside the map while an episode runs; in the step that ends it (leaving the map is a
-    collision) an agent can be at most ``speed_max`` past the edge, so a difference of two positions
-    is bounded by ``map_size + 2 speed_max``. Readings lie in ``[0, ray_range]``. Each velocity
-    component is bounded by ``speed_max``, plus a relative 1e-5 for float32 rounding in the integrator.
-    """
-    n, k = arena.num_agents, arena.num_rays
-    span = arena.map_size + 2.0 * float(params.speed_max)
-    speed = float(params.speed_max) * (1.0 + 1e-5)
-    high = np.concatenate([np.full(2 * n, span), np.full(k, arena.ray_range), np.full(2, speed)]).astype(np.float32)
-    low = np.concatenate([np.full(2 * n, -span), np.zeros(k), np.full(2, -speed)]).astype(np.float32)
-    return low, high
 
 
 def _seed_key(seed: int | None) -> jax.Array:
