@@ -31,6 +31,7 @@ except ImportError as e:
 from mjflock import resolve_arena
 from mjflock.arena import Arena
 from mjflock.env import FlockEnv, Params
+from mjflock.render import positions, render_state
 from mjflock.spaces import observation_bounds
 
 _ENVS: dict[tuple, FlockEnv] = {}
@@ -73,7 +74,9 @@ class ParallelFlockEnv(ParallelEnv):
         params: task parameters (:class:`mjflock.Params`); the arena's defaults when None.
         seed: seeds the wrapper's JAX key; None draws one from the operating system. ``reset(seed=s)``
             sets the key to ``PRNGKey(s)``; every reset splits the key and draws the layout from one half.
-        render_mode: only None. To watch episodes, record them and replay them with ``python -m viz.replay``.
+        render_mode: None, or ``"rgb_array"``: ``render()`` then returns the current state as a top-down frame
+            (:mod:`mjflock.render`: (480, 480, 3) uint8, the agents' paths since the reset drawn), with no OpenGL
+            context needed. For files, ``python -m viz.replay --out x.gif`` (``.mp4``, ``.png``, ``.rrd``).
 
     Observations and actions are float32 arrays of shapes ``(obs_size,)`` and ``(2,)``; the spaces are
     gymnasium Boxes whose bounds come from the arena and params (:func:`observation_bounds`). Each
@@ -82,16 +85,17 @@ class ParallelFlockEnv(ParallelEnv):
     as they are.
     """
 
-    metadata = {"name": "mjflock_v0", "render_modes": [], "is_parallelizable": True}
+    metadata = {"name": "mjflock_v0", "render_modes": ["rgb_array"], "render_fps": 10, "is_parallelizable": True}
 
     def __init__(self, arena: str | os.PathLike | Arena = "flocking", params: Params | None = None,
                  seed: int | None = None, render_mode: str | None = None):
-        if render_mode is not None:
+        if render_mode not in (None, "rgb_array"):
             raise ValueError(
-                f"ParallelFlockEnv renders nothing (render_mode={render_mode!r} given; only None is accepted): "
-                "record episodes and replay them in rerun with `python -m viz.replay`."
+                f"ParallelFlockEnv renders frames as arrays (render_mode='rgb_array') and opens no window "
+                f"(render_mode={render_mode!r} given): show the frames yourself, or write a GIF, MP4 or rerun "
+                "recording with `python -m viz.replay`."
             )
-        self.render_mode = None
+        self.render_mode = render_mode
         resolved = resolve_arena(arena)
         self.env, self._jit_reset, self._jit_step = compiled(resolved, params)
         self.params = self.env.default_params
@@ -108,6 +112,7 @@ class ParallelFlockEnv(ParallelEnv):
         self._key = _seed_key(seed)
         self._state = None
         self._obs: np.ndarray | None = None
+        self._trail: list[np.ndarray] = []  # positions since the reset, for render()
 
     def observation_space(self, agent: str) -> Box:
         """The observation space of ``agent`` (the same object on every call)."""
@@ -131,6 +136,7 @@ class ParallelFlockEnv(ParallelEnv):
         self._state = self._jit_reset(key, self.params)
         self._obs = np.array(self._state.obs, np.float32)
         self.agents = list(self.possible_agents)
+        self._trail = [self._positions()] if self.render_mode else []
         return self._split(self._obs), {agent: {} for agent in self.agents}
 
     def step(self, actions: dict[str, Any]):
@@ -153,6 +159,8 @@ class ParallelFlockEnv(ParallelEnv):
         self._state, out = self._jit_step(self._state, action, self.params)
         out = jax.device_get(out)
         self._obs = np.array(out.obs, np.float32)
+        if self.render_mode:
+            self._trail.append(self._positions())
         terminated, truncated = bool(out.terminated), bool(out.truncated)
         obs = self._split(self._obs)
         rewards = {agent: float(out.reward[i]) for agent, i in self._index.items()}
@@ -181,10 +189,17 @@ class ParallelFlockEnv(ParallelEnv):
             raise RuntimeError("ParallelFlockEnv.state: no episode has begun; call reset() first.")
         return self._obs.reshape(-1).copy()
 
-    def render(self) -> None:
-        """Not supported: record episodes and replay them with ``python -m viz.replay``."""
-        raise NotImplementedError("ParallelFlockEnv renders nothing: record episodes and replay them in rerun with "
-                                  "`python -m viz.replay`.")
+    def _positions(self) -> np.ndarray:
+        return positions(self.env, jax.device_get(self._state.qpos))
+
+    def render(self) -> np.ndarray:
+        """The current state as a top-down frame, (480, 480, 3) uint8 (``render_mode="rgb_array"``)."""
+        if self.render_mode is None:
+            raise RuntimeError("ParallelFlockEnv.render: this env was made with render_mode=None; make it with "
+                               "ParallelFlockEnv(..., render_mode='rgb_array') to get frames.")
+        if self._state is None:
+            raise RuntimeError("ParallelFlockEnv.render: no episode has begun; call reset() first.")
+        return render_state(self.env, self._state, trail=np.stack(self._trail))
 
     def close(self) -> None:
         """Nothing to release: compiled functions are shared with other wrappers."""

@@ -40,27 +40,19 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from mjflock import rewards, sensors
+from mjflock import render, rewards, sensors
 from mjflock.arena import geom_world_pos
 from mjflock.env import FlockEnv, Params, State, Step
 from mjflock.layout import Scene
+from mjflock.render import agent_colors
 from mjflock.rollout import episodes
 
 APP_ID = "mjflock"
 """Application id of every written recording (ids starting ``rerun_example_`` would seed global RNGs)."""
 
-_PALETTE = np.array([[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189],
-                     [140, 86, 75], [227, 119, 194], [127, 127, 127], [188, 189, 34], [23, 190, 207]], np.uint8)
-_WALL = (77, 77, 82)
-_OBSTACLE = (115, 115, 122)
-_TARGET = (217, 38, 38)
-_RAY_FAR = (160, 160, 160, 90)
-_RAY_NEAR = (230, 40, 40, 255)
-
-
-def agent_colors(n: int) -> np.ndarray:
-    """(n, 3) uint8 colour of each agent, the same in every view."""
-    return _PALETTE[np.arange(n) % len(_PALETTE)]
+_WALL, _OBSTACLE, _TARGET = render.WALL, render.OBSTACLE, render.TARGET  # the colours of the frames, in 3D
+_RAY_FAR = (*render.RAY_FAR, 90)
+_RAY_NEAR = (*render.RAY_NEAR, 255)
 
 
 @dataclasses.dataclass(frozen=True)

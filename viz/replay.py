@@ -1,10 +1,11 @@
 """Write episodes of the APF demonstrator, a demonstration dataset or a trained run: a rerun ``.rrd`` recording, a
-``.png`` picture (one panel per episode) or a ``.gif`` animation (the first episode), by ``--out``'s suffix.
+``.png`` picture (one panel per episode), or a ``.gif`` or ``.mp4`` animation (the first episode), by ``--out``'s
+suffix (an MP4 needs ``pip install 'mjflock[video]'``).
 
     python -m viz.replay --source apf --setting standard --episodes 3 --arena flocking --out x.rrd
     python -m viz.replay --source demos --path data/demos/flocking-standard-3000-s0-<sha>.npz --episodes 0 1 2
     python -m viz.replay --source run --path runs/<run_dir> [--seed 0]
-    python -m viz.replay --source apf --episodes 2 --out episode.png      # or episode.gif
+    python -m viz.replay --source apf --episodes 2 --out episode.png      # or episode.gif, episode.mp4
 
 and prints the command that opens a recording (``rerun x.rrd``). What each source shows:
 
@@ -60,8 +61,8 @@ class Args:
     layouts: bool = True
     """demos: draw each episode's layout again from the dataset's seed and show it in the arena's frame."""
     out: Path = Path("replay.rrd")
-    """The file to write: .rrd (a rerun recording), .png (a picture of every episode at its end) or .gif (the first
-    episode, step by step)."""
+    """The file to write: .rrd (a rerun recording), .png (a picture of every episode at its end), or .gif or .mp4 (the
+    first episode, step by step; an MP4 needs pip install 'mjflock[video]')."""
     overwrite: bool = False
     """Replace --out if it exists (otherwise an existing file is refused)."""
 
@@ -171,9 +172,13 @@ def main(args: Args) -> Path:
     if unused:
         raise ReplayError(f"--{unused[0]} does not apply to --source {args.source} (it reads "
                           f"{', '.join('--' + a for a in sorted(_APPLIES[args.source]))}); leave it out.")
-    args = dataclasses.replace(args, out=output_path(args.out, args.overwrite, (".rrd", ".png", ".gif")))
-    env, traj = {"apf": replay_apf, "demos": replay_demos, "run": replay_run}[args.source](args)
+    args = dataclasses.replace(args, out=output_path(args.out, args.overwrite, (".rrd", ".png", ".gif", ".mp4")))
     suffix = args.out.suffix.lower()
+    if suffix == ".mp4":
+        from viz import frames
+
+        frames.video_writer()  # before the episodes are simulated: a missing writer is said at once
+    env, traj = {"apf": replay_apf, "demos": replay_demos, "run": replay_run}[args.source](args)
     if suffix == ".rrd":
         out = record.record_rollout(env, traj, args.out)
         print(f"wrote {out}; open it with:\n  rerun {out}")

@@ -111,8 +111,31 @@ def test_user_arena_path_and_params_set_the_bounds():
     assert 0.39 < fastest <= 0.4 * (1 + 1e-5), "full force must reach the lowered speed cap, and no more"
 
 
+def test_rgb_array_render_draws_the_current_state():
+    from mjflock import render
+
+    env = ParallelFlockEnv("flocking", seed=0, render_mode="rgb_array")
+    assert "rgb_array" in env.metadata["render_modes"]
+    with pytest.raises(RuntimeError, match="call reset"):
+        env.render()
+    env.reset(seed=4)
+    first = env.render()
+    assert first.shape == (480, 480, 3) and first.dtype == np.uint8
+    np.testing.assert_array_equal(first, render.render_state(env.env, env._state, trail=render.positions(
+        env.env, env._state.qpos)[None]))
+    for _ in range(3):
+        env.step({a: np.array([1.0, -0.5], np.float32) for a in env.agents})
+    moved = env.render()
+    assert not np.array_equal(first, moved)
+    path = np.stack(env._trail)
+    assert path.shape == (4, 3, 2), "the paths since the reset"
+    np.testing.assert_array_equal(moved, render.render_state(env.env, env._state, trail=path))
+    with pytest.raises(RuntimeError, match="render_mode='rgb_array'"):
+        ParallelFlockEnv("flocking", seed=0).render()
+
+
 def test_refuses_bad_input():
-    with pytest.raises(ValueError, match="viz.replay"):
+    with pytest.raises(ValueError, match="opens no window.*viz.replay"):
         ParallelFlockEnv("flocking", render_mode="human")
     env = ParallelFlockEnv("flocking")
     with pytest.raises(RuntimeError, match="call reset"):

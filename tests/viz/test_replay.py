@@ -100,8 +100,8 @@ def test_bad_arguments_are_refused_before_any_work(tmp_path):
     assert existing.read_bytes() == b"an earlier replay"
     with pytest.raises(ValueError, match=r"is a folder; give a file name"):
         replay.main(replay.Args(source="apf", episodes=(1,), out=tmp_path))
-    with pytest.raises(ValueError, match=r"this command writes \.rrd, \.png, \.gif files"):
-        replay.main(replay.Args(source="apf", episodes=(1,), out=tmp_path / "replay.mp4"))
+    with pytest.raises(ValueError, match=r"this command writes \.rrd, \.png, \.gif, \.mp4 files"):
+        replay.main(replay.Args(source="apf", episodes=(1,), out=tmp_path / "replay.jpg"))
 
 
 def test_cli_names_a_missing_run_folder_in_one_line(tmp_path):
@@ -134,6 +134,7 @@ def test_run_replay_records_the_policy_load_policy_returns(env, rollout, tmp_pat
 
 
 def test_run_replay_draws_a_picture_and_an_animation_by_the_out_suffix(env, rollout, tmp_path, monkeypatch):
+    import imageio_ffmpeg
     from PIL import Image
 
     fake = types.ModuleType("training.policy")
@@ -143,3 +144,11 @@ def test_run_replay_draws_a_picture_and_an_animation_by_the_out_suffix(env, roll
         out = replay.main(replay.Args(source="run", path=tmp_path, key=rollout.key, out=tmp_path / name))
         with Image.open(out) as im:
             assert im.format == ("PNG" if name.endswith("png") else "GIF")
+    out = replay.main(replay.Args(source="run", path=tmp_path, key=rollout.key, out=tmp_path / "run.mp4"))
+    reader = imageio_ffmpeg.read_frames(str(out))
+    assert next(reader)["size"] == (480, 480)
+    assert sum(1 for _ in reader) == int(rollout.traj.length[0]) + 1
+    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)  # as if not installed: said before any simulating
+    monkeypatch.setattr(replay, "replay_run", lambda args: pytest.fail("simulated before refusing"))
+    with pytest.raises(ValueError, match=r"an MP4 needs ffmpeg.*pip install 'mjflock\[video\]'"):
+        replay.main(replay.Args(source="run", path=tmp_path, key=rollout.key, out=tmp_path / "other.mp4"))
