@@ -31,12 +31,19 @@ def test_the_commands_of_the_readme_and_docs_name_real_modules_and_options():
             options = re.findall(r"(?<![\w-])(--[a-z][\w.-]*)", rest)
             if not options or not module.startswith(("training.", "viz.")):
                 continue
-            if module not in helps:
-                out = subprocess.run([sys.executable, "-m", module, "--help"], cwd=ROOT, capture_output=True,
+            # A command of subcommands (training.export marl-eval ...): the options are the subcommand's.
+            sub = re.match(r"\s+([a-z][\w-]*)(?=\s)", rest)
+            command = (module, sub.group(1)) if sub and module in _SUBCOMMANDS else (module,)
+            if command not in helps:
+                out = subprocess.run([sys.executable, "-m", *command, "--help"], cwd=ROOT, capture_output=True,
                                      text=True, timeout=300)
-                helps[module] = out.stdout + out.stderr
+                helps[command] = out.stdout + out.stderr
             for option in options:
-                assert option in helps[module], f"{page.name}: {module} has no {option}"
+                assert option in helps[command], f"{page.name}: {' '.join(command)} has no {option}"
+
+
+_SUBCOMMANDS = {"training.export"}
+"""The commands whose first argument is a subcommand, with options of its own."""
 
 
 # A repository path as the docs write it: a top-level folder, then path characters, ending in a word character.

@@ -11,7 +11,8 @@ several runs of each seed.
     python -m training.export marl-eval RUN_DIR [RUN_DIR ...] --out results.json
 
 then ``tensorboard --logdir RUN_DIR/tensorboard`` (one TensorBoard run per algo and seed), or hand
-``results.json`` to marl-eval's ``data_process_pipeline``.
+``results.json`` to marl-eval's ``data_process_pipeline`` (and ``results-pretrain.json``, the evaluations after
+pretraining of the methods that pretrain: :func:`marl_eval_data` says why they are apart).
 """
 
 from __future__ import annotations
@@ -150,23 +151,43 @@ def _task_of(config: dict[str, Any], run_dir) -> str:
     return Path(arena).stem if arena.endswith(".xml") else arena
 
 
-def export_marl_eval(run_dirs: Sequence[str | os.PathLike], out_path: str | os.PathLike, env_name: str = "mjflock",
-                     task_name: str | None = None) -> dict[str, Any]:
-    """Write the evaluation rows of run folders as marl-eval's raw-data JSON; returns the same dict.
+PRETRAIN_POINT = "pretrain"
+"""The ``point`` of the evaluation taken after pretraining, before any environment step."""
 
-    Layout: ``{env_name: {task: {algo: {"seed_<k>": {"step_<i>": {"step_count": env_steps,
-    metric: [values]}, ..., "absolute_metrics": {metric: [values]}}}}}}``. The task is ``task_name``,
-    or the arena in each run's config.json. Steps are the seed's ``"kind": "eval"`` rows in order of
-    ``env_steps``; ``absolute_metrics`` is its ``"point": "final"`` row, which every run needs. Metric
-    names lose their ``eval/`` prefix (``success_rate``, ``return``, ``flock_distance``, ``length``,
-    ``force``), so marl-eval's ``metrics_to_normalize=["return"]`` applies; a metric holding a list
-    (one value per episode) is kept as that list. marl-eval wants every run of an environment to have
-    as many steps as the others: check with its ``DiagnoseData`` when runs differ.
+
+def _points(rows: list[tuple[int, dict]]) -> tuple:
+    return tuple(r.get("point") for _, r in rows)
+
+
+def marl_eval_data(run_dirs: Sequence[str | os.PathLike], env_name: str = "mjflock", task_name: str | None = None
+                   ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The evaluation rows of run folders in marl-eval's raw-data layout: ``(online, pretrain)``.
+
+    Layout: ``{env_name: {task: {algo: {"seed_<k>": {"step_<i>": {"step_count": env_steps, metric: [values]}, ...,
+    "absolute_metrics": {metric: [values]}}}}}}``. The task is ``task_name``, or the arena in each run's config.json.
+    ``online``: the steps are a run's ``"kind": "eval"`` rows in order of ``env_steps``, except the one taken after
+    pretraining; ``absolute_metrics`` is its ``"point": "final"`` row, which every run needs. ``pretrain``: the runs
+    that pretrain, each with that one row as ``step_0`` (``step_count`` 0) and as its absolute metrics; empty when
+    no run pretrains.
+
+    marl-eval reads the number of steps from the first run and indexes every other run by it, so every run must
+    have the same steps, and step ``i`` must be the same point of the schedule in each. Methods that pretrain are
+    evaluated once more than the others, at 0 environment steps; kept among the steps, it would give them one step
+    more (marl-eval's ``create_matrices_for_rliable`` then fails on a missing ``step_<n>``) and shift each of their
+    later evaluations by one against the others'. It measures the demonstrations' policy, which only they have, so
+    it gets a file of its own, which marl-eval reads as it reads the main one. Runs whose schedules still differ
+    (their ``point`` sequences) are refused with the two schedules named.
+
+    Metric names lose their ``eval/`` prefix (``success_rate``, ``return``, ``flock_distance``, ``length``,
+    ``force``), so marl-eval's ``metrics_to_normalize=["return"]`` applies; a metric holding a list (one value per
+    episode) is kept as that list.
     """
     if not run_dirs:
         raise ExportError("export_marl_eval: pass at least one run folder.")
-    data: dict[str, Any] = {env_name: {}}
+    online: dict[str, Any] = {env_name: {}}
+    pretrain: dict[str, Any] = {env_name: {}}
     origin: dict[tuple, str] = {}
+    schedule: tuple | None = None
     for run_dir in run_dirs:
         config = read_config(run_dir)
         task = task_name or _task_of(config, run_dir)
@@ -190,16 +211,53 @@ def export_marl_eval(run_dirs: Sequence[str | os.PathLike], out_path: str | os.P
             for lineno, row in rows:
                 if not _is_number(row.get("env_steps")):
                     raise ExportError(f"{path}, line {lineno}: evaluation rows need \"env_steps\" (marl-eval's step_count).")
+            rows = sorted(rows, key=lambda nr: nr[1]["env_steps"])
+            pre = [(n, r) for n, r in rows if r.get("point") == PRETRAIN_POINT]
+            steps = [(n, r) for n, r in rows if r.get("point") != PRETRAIN_POINT]
+            if schedule is None:
+                schedule = (f"{algo} seed {seed} on {task}", _points(steps))
+            elif _points(steps) != schedule[1]:
+                raise ExportError(f"marl-eval needs every run to have the same evaluation steps: {schedule[0]} has "
+                                  f"{list(schedule[1])}, {algo} seed {seed} on {task} ({path}) has "
+                                  f"{list(_points(steps))}; export runs of one evaluation schedule together.")
             run: dict[str, Any] = {}
-            for i, (lineno, row) in enumerate(sorted(rows, key=lambda nr: nr[1]["env_steps"])):
+            for i, (lineno, row) in enumerate(steps):
                 run[f"step_{i}"] = {"step_count": int(row["env_steps"]), **_marl_metrics(row, f"{path}, line {lineno}")}
             final = next(r for n, r in rows if n == finals[0])
             run["absolute_metrics"] = _marl_metrics(final, f"{path}, line {finals[0]}")
-            data[env_name].setdefault(task, {}).setdefault(algo, {})[f"seed_{seed}"] = run
+            online[env_name].setdefault(task, {}).setdefault(algo, {})[f"seed_{seed}"] = run
+            if len(pre) > 1:
+                raise ExportError(f"{path}: {algo} seed {seed} has {len(pre)} evaluation rows with \"point\": "
+                                  f"\"{PRETRAIN_POINT}\" (lines {[n for n, _ in pre]}); keep one.")
+            if pre:
+                metrics = _marl_metrics(pre[0][1], f"{path}, line {pre[0][0]}")
+                pretrain[env_name].setdefault(task, {}).setdefault(algo, {})[f"seed_{seed}"] = {
+                    "step_0": {"step_count": int(pre[0][1]["env_steps"]), **metrics}, "absolute_metrics": metrics}
+    return online, pretrain
+
+
+def pretrain_path(out_path: str | os.PathLike) -> Path:
+    """Where the post-pretraining evaluations go beside ``out_path``: ``results.json`` -> ``results-pretrain.json``."""
+    out_path = Path(out_path)
+    return out_path.with_name(f"{out_path.stem}-pretrain{out_path.suffix}")
+
+
+def export_marl_eval(run_dirs: Sequence[str | os.PathLike], out_path: str | os.PathLike, env_name: str = "mjflock",
+                     task_name: str | None = None, pretrain_out: str | os.PathLike | None = None
+                     ) -> tuple[dict[str, Any], Path | None]:
+    """Write :func:`marl_eval_data`'s online evaluations to ``out_path`` and, where some run pretrains, its
+    post-pretraining evaluations to ``pretrain_out`` (default :func:`pretrain_path`).
+
+    Returns the online dict and the pretraining file's path (None where no run pretrains and none was written)."""
+    online, pretrain = marl_eval_data(run_dirs, env_name, task_name)
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    out_path.write_text(json.dumps(data, indent=2) + "\n")
-    return data
+    out_path.write_text(json.dumps(online, indent=2) + "\n")
+    if not pretrain[env_name]:
+        return online, None
+    pretrain_out = Path(pretrain_out or pretrain_path(out_path))
+    pretrain_out.write_text(json.dumps(pretrain, indent=2) + "\n")
+    return online, pretrain_out
 
 
 def _cli_tensorboard(run_dir: tyro.conf.Positional[Path]) -> None:
@@ -209,20 +267,25 @@ def _cli_tensorboard(run_dir: tyro.conf.Positional[Path]) -> None:
 
 
 def _cli_marl_eval(run_dirs: tyro.conf.Positional[tuple[Path, ...]], out: Path, env_name: str = "mjflock",
-                   task_name: str | None = None, overwrite: bool = False) -> None:
+                   task_name: str | None = None, pretrain_out: Path | None = None, overwrite: bool = False) -> None:
     """Write the evaluation rows of one or more run folders as marl-eval's raw-data JSON.
 
     Args:
         run_dirs: run folders, each with config.json and metrics.jsonl.
-        out: the JSON file to write.
+        out: the JSON file to write: every run's evaluations during online training, the same steps for all.
         env_name: the environment level of the layout.
         task_name: the task level; by default each run's arena.
-        overwrite: replace --out if it exists (otherwise an existing file is refused).
+        pretrain_out: where the evaluations after pretraining go, where some run pretrains (default: beside --out,
+            OUT-pretrain.json).
+        overwrite: replace --out (and the pretraining file) if they exist (otherwise an existing file is refused).
     """
     out = output_path(out, overwrite, (".json",))
-    data = export_marl_eval(run_dirs, out, env_name, task_name)
+    pretrain_out = output_path(pretrain_out or pretrain_path(out), overwrite, (".json",))
+    data, pretrained = export_marl_eval(run_dirs, out, env_name, task_name, pretrain_out)
     runs = sum(len(seeds) for algos in data[env_name].values() for seeds in algos.values())
     print(f"wrote {out}: {runs} runs (task, algorithm, seed) from {len(run_dirs)} run folder(s)")
+    if pretrained is not None:
+        print(f"wrote {pretrained}: the evaluations after pretraining, of the runs that pretrain")
 
 
 def main(args: Sequence[str] | None = None) -> None:

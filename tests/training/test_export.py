@@ -2,13 +2,19 @@
 
 import json
 import struct
+import subprocess
+import sys
+import venv
 from collections import defaultdict
+from pathlib import Path
 
 import pytest
 from tensorboardX.proto.event_pb2 import Event
 from tensorboardX.record_writer import masked_crc32c
 
 from training.export import ExportError, export_marl_eval, main, write_tensorboard
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _eval(seed, env_steps, point, success, ret, algo="pwd"):
@@ -93,25 +99,79 @@ def test_without_tensorboardx_the_export_says_what_to_install(tmp_path, monkeypa
 
 def test_marl_eval_layout(tmp_path):
     runs = [_run(tmp_path / "a"), _run(tmp_path / "b", algo="maddpg", arena="flocking", seeds=(0,))]
-    data = export_marl_eval(runs, tmp_path / "out" / "results.json")
+    data, pretrained = export_marl_eval(runs, tmp_path / "out" / "results.json")
     assert json.loads((tmp_path / "out" / "results.json").read_text()) == data
     assert list(data) == ["mjflock"] and list(data["mjflock"]) == ["flocking"]
     assert sorted(data["mjflock"]["flocking"]) == ["maddpg", "pwd"]
     assert sorted(data["mjflock"]["flocking"]["pwd"]) == ["seed_0", "seed_1"]
     seed1 = data["mjflock"]["flocking"]["pwd"]["seed_1"]
-    assert list(seed1) == ["step_0", "step_1", "step_2", "absolute_metrics"], "marl-eval reads the last key as absolute"
-    assert [seed1[f"step_{i}"]["step_count"] for i in range(3)] == [0, 200, 300]
-    assert seed1["step_1"] == {"step_count": 200, "success_rate": [1.5], "return": [-1.5, -0.5], "flock_distance": [1.9],
+    assert list(seed1) == ["step_0", "step_1", "absolute_metrics"], "marl-eval reads the last key as absolute"
+    assert [seed1[f"step_{i}"]["step_count"] for i in range(2)] == [200, 300], "the evaluation after pretraining is apart"
+    assert seed1["step_0"] == {"step_count": 200, "success_rate": [1.5], "return": [-1.5, -0.5], "flock_distance": [1.9],
                                "length": [47.0], "force": [50.0]}
     assert seed1["absolute_metrics"] == {"success_rate": [1.9], "return": [-0.25], "flock_distance": [1.9],
                                          "length": [47.0], "force": [50.0]}
-    named = export_marl_eval(runs[:1], tmp_path / "named.json", env_name="env", task_name="wide")
-    assert list(named["env"]) == ["wide"]
-    program = export_marl_eval([_run(tmp_path / "program", algos=("pwd", "svl"))], tmp_path / "program.json")
+    assert pretrained == tmp_path / "out" / "results-pretrain.json"
+    pretrain = json.loads(pretrained.read_text())["mjflock"]["flocking"]
+    assert sorted(pretrain) == ["maddpg", "pwd"] and sorted(pretrain["pwd"]) == ["seed_0", "seed_1"]
+    assert pretrain["pwd"]["seed_1"] == {
+        "step_0": {"step_count": 0, "success_rate": [1.1], "return": [-3.0], "flock_distance": [1.9], "length": [47.0],
+                   "force": [50.0]},
+        "absolute_metrics": {"success_rate": [1.1], "return": [-3.0], "flock_distance": [1.9], "length": [47.0],
+                             "force": [50.0]}}
+    named, where = export_marl_eval(runs[:1], tmp_path / "named.json", env_name="env", task_name="wide",
+                                    pretrain_out=tmp_path / "elsewhere.json")
+    assert list(named["env"]) == ["wide"] and where == tmp_path / "elsewhere.json" and where.is_file()
+    program, _ = export_marl_eval([_run(tmp_path / "program", algos=("pwd", "svl"))], tmp_path / "program.json")
     tasks = program["mjflock"]["flocking"]
     assert sorted(tasks) == ["pwd", "svl"] and sorted(tasks["svl"]) == ["seed_0", "seed_1"]
     assert tasks["svl"]["seed_1"]["absolute_metrics"]["success_rate"] == [pytest.approx(2.9)]
     assert tasks["pwd"]["seed_1"]["absolute_metrics"]["success_rate"] == [pytest.approx(1.9)]
+
+
+def _drop_pretrain_evals(run, algo):
+    """``run`` as if ``algo`` did not pretrain (MADDPG, MARLwD): no evaluation row at point "pretrain"."""
+    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    keep = [r for r in rows if not (r["algo"] == algo and r.get("point") == "pretrain")]
+    (run / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in keep))
+    return run
+
+
+def test_every_run_gets_the_same_steps_whether_it_pretrains_or_not(tmp_path):
+    """marl-eval indexes every run by the first one's steps; a method without pretraining has one evaluation less."""
+    mixed = _drop_pretrain_evals(_run(tmp_path / "mixed", algos=("pwd", "maddpg")), "maddpg")
+    data, pretrained = export_marl_eval([mixed], tmp_path / "mixed.json")
+    runs = [run for algos in data["mjflock"].values() for seeds in algos.values() for run in seeds.values()]
+    assert len(runs) == 4 and all(list(run) == list(runs[0]) for run in runs)
+    assert sorted(json.loads(pretrained.read_text())["mjflock"]["flocking"]) == ["pwd"]
+    assert export_marl_eval([_drop_pretrain_evals(_run(tmp_path / "none"), "pwd")], tmp_path / "none.json")[1] is None
+    assert not (tmp_path / "none-pretrain.json").exists()
+
+
+def test_the_papers_table2_exports_with_equal_steps_for_every_run(tmp_path):
+    """The committed GPU run of Table II: PwD-MARL and SVL-MARL pretrain, MADDPG and MARLwD do not."""
+    data, pretrained = export_marl_eval([ROOT / "results/raw/gpu_table2"], tmp_path / "table2.json")
+    algos = data["mjflock"]["flocking"]
+    assert sorted(algos) == ["maddpg", "marlwd", "pwd", "svl"]
+    steps = {(algo, seed): list(run) for algo, seeds in algos.items() for seed, run in seeds.items()}
+    assert len(steps) == 20 and len({tuple(s) for s in steps.values()}) == 1, steps
+    assert list(steps["maddpg", "seed_0"]) == ["step_0", "step_1", "absolute_metrics"]
+    assert all(run["step_0"]["step_count"] > 0 for seeds in algos.values() for run in seeds.values())
+    pretrain = json.loads(pretrained.read_text())["mjflock"]["flocking"]
+    assert sorted(pretrain) == ["pwd", "svl"] and all(len(seeds) == 5 for seeds in pretrain.values())
+
+
+def test_runs_of_different_schedules_are_refused(tmp_path):
+    early = _run(tmp_path / "early")
+    late = _run(tmp_path / "late", algo="maddpg")
+    rows = [json.loads(line) for line in (late / "metrics.jsonl").read_text().splitlines()]
+    for r in rows:
+        if r.get("point") == "episodes_4":
+            r["point"] = "episodes_6"
+    (late / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    with pytest.raises(ExportError, match=r"the same evaluation steps: pwd seed 0 on flocking has \['episodes_4', "
+                                          r"'final'\], maddpg seed 0 on flocking .* has \['episodes_6', 'final'\]"):
+        export_marl_eval([early, late], tmp_path / "x.json")
 
 
 def test_corrupt_line_is_refused_with_its_number(tmp_path):
@@ -146,12 +206,16 @@ def test_cli(tmp_path, capsys):
     main(["tensorboard", str(run)])
     assert (run / "tensorboard" / "pwd-seed0").is_dir()
     main(["marl-eval", str(run), "--out", str(tmp_path / "r.json")])
-    assert "2 runs" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "2 runs" in printed and f"wrote {tmp_path / 'r-pretrain.json'}: the evaluations after pretraining" in printed
     assert "seed_1" in json.loads((tmp_path / "r.json").read_text())["mjflock"]["flocking"]["pwd"]
     before = (tmp_path / "r.json").read_bytes()
     with pytest.raises(SystemExit, match=r"r.json already exists; pass --overwrite to replace it"):
         main(["marl-eval", str(run), "--out", str(tmp_path / "r.json")])
     assert (tmp_path / "r.json").read_bytes() == before
+    with pytest.raises(SystemExit, match=r"r-pretrain.json already exists; pass --overwrite"):
+        main(["marl-eval", str(run), "--out", str(tmp_path / "new.json"), "--pretrain-out",
+              str(tmp_path / "r-pretrain.json")])
     main(["marl-eval", str(run), "--out", str(tmp_path / "r.json"), "--overwrite"])
 
 
@@ -170,3 +234,42 @@ def test_a_raw_folders_compressed_rows_export_as_the_plain_ones(tmp_path):
     (packed / "metrics.jsonl.gz").write_bytes(gzip.compress("\n".join(lines).encode()))
     with pytest.raises(ExportError, match=r"metrics\.jsonl\.gz, line 3: not valid JSON"):
         write_tensorboard(packed)
+
+
+MARL_EVAL_SCRIPT = """
+import json, sys
+from marl_eval.plotting_tools.plotting import aggregate_scores
+from marl_eval.utils.data_processing_utils import create_matrices_for_rliable, data_process_pipeline
+from marl_eval.utils.diagnose_data_errors import DiagnoseData
+
+for path, algos in zip(sys.argv[1::2], sys.argv[2::2]):
+    raw = json.load(open(path))
+    checks = DiagnoseData(raw_data=raw).check_data()["mjflock"]
+    assert all(checks[k] for k in ("valid_algorithms", "valid_runs", "valid_steps", "valid_metrics")), checks
+    processed = data_process_pipeline(raw_data=raw, metrics_to_normalize=["return"])
+    matrices, _ = create_matrices_for_rliable(processed, "mjflock", metrics_to_normalize=["return"])
+    _, scores, _ = aggregate_scores(matrices, "success_rate", ["return"], tabular_results_file_path=path + ".scores")
+    assert sorted(scores) == algos.split(","), scores
+    print(path, {algo: s["IQM"] for algo, s in scores.items()})
+print("ok")
+"""
+
+
+@pytest.mark.slow  # installs marl-eval 0.0.4 and its imports from the package index into a fresh venv (a minute or two)
+def test_marl_evals_own_pipeline_reads_both_files(tmp_path):
+    """marl-eval 0.0.4 as a new user installs it (``--no-deps``: its pandas pin has no wheel for our Python; arch,
+    under rliable, needs pandas < 3): its DiagnoseData, data_process_pipeline, create_matrices_for_rliable and
+    aggregate_scores go through the Table II export, where the methods that pretrain have an evaluation more."""
+    env_dir = tmp_path / "venv"
+    venv.EnvBuilder(system_site_packages=True, with_pip=False).create(env_dir)
+    python = env_dir / "bin" / "python"
+    pip = [sys.executable, "-m", "pip", "--python", str(python), "install", "-q"]
+    for args in (["--no-deps", "id-marl-eval==0.0.4"], ["colorama", "colorcet", "seaborn", "pandas<3", "rliable",
+                                                          "-c", str(ROOT / "constraints.txt")]):
+        install = subprocess.run(pip + args, capture_output=True, text=True, timeout=900)
+        assert install.returncode == 0, install.stderr[-3000:]
+    main(["marl-eval", str(ROOT / "results/raw/gpu_table2"), "--out", str(tmp_path / "table2.json")])
+    run = subprocess.run([str(python), "-c", MARL_EVAL_SCRIPT, str(tmp_path / "table2.json"), "MADDPG,MARLWD,PWD,SVL",
+                          str(tmp_path / "table2-pretrain.json"), "PWD,SVL"], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=900, env={"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "MPLBACKEND": "Agg"})
+    assert run.returncode == 0 and run.stdout.endswith("ok\n"), run.stdout[-2000:] + run.stderr[-3000:]
