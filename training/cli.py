@@ -41,6 +41,19 @@ _RESUME_FLAGS = {"--resume", "--run-dir", "--run_dir", "--stop-after-seconds", "
 """The flags a resumed run takes from the command line; every other setting comes from its config.json."""
 
 
+def _check_resumed_task(argv: list[str], given: RunConfig, saved: RunConfig, path: Path) -> set[str]:
+    """The ``--env.*`` flags of a resumed run's command line, refused where one asks another value than the run
+    was trained with (its config.json): a task changed halfway would make the run's numbers mean nothing."""
+    flags = {a.split("=", 1)[0] for a in argv if a.startswith("--env.")}
+    for flag in sorted(flags):
+        name = flag.removeprefix("--env.").replace("-", "_")
+        if getattr(given.env, name) != getattr(saved.env, name):
+            raise SystemExit(f"error: --resume: {flag} {getattr(given.env, name)} differs from the env.{name} = "
+                             f"{getattr(saved.env, name)} this run was trained with ({path}); a resumed run keeps its "
+                             f"task: drop {flag}, or train a new run in another --run-dir.")
+    return flags
+
+
 def parse(variants: tuple[str, ...], argv: list[str] | None = None, description: str = "",
           family: tuple[str, ...] | None = None) -> RunConfig:
     """A RunConfig from the command line; the preset fills the defaults, flags override them.
@@ -80,9 +93,10 @@ def parse(variants: tuple[str, ...], argv: list[str] | None = None, description:
             arena = run_arena(Path(cfg.run_dir), record)
         except (FileNotFoundError, ValueError) as e:
             raise SystemExit(f"error: --resume: {e}") from None
+        given_env = _check_resumed_task(argv, cfg, saved, path)
         cfg = dataclasses.replace(saved, arena=arena, resume=True, run_dir=cfg.run_dir,
                                   stop_after_seconds=cfg.stop_after_seconds, stop_after_episodes=cfg.stop_after_episodes)
-        ignored = sorted({a.split("=", 1)[0] for a in argv if a.startswith("--")} - _RESUME_FLAGS)
+        ignored = sorted({a.split("=", 1)[0] for a in argv if a.startswith("--")} - _RESUME_FLAGS - given_env)
         if ignored:
             print(f"--resume: {path} sets this run; ignoring {', '.join(ignored)} (only --run-dir, "
                   "--stop-after-seconds and --stop-after-episodes apply to a resumed run).", file=sys.stderr)

@@ -44,6 +44,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import datetime
+import hashlib
 import json
 import os
 import sys
@@ -60,6 +61,7 @@ from tqdm import tqdm
 import mjflock
 from mjflock import compile_cache
 from training import apf
+from training.core.config import check_env
 
 FORMAT_VERSION = 1
 DEMO_DIR = Path("data") / "demos"
@@ -113,13 +115,18 @@ class Demos:
         return {name: getattr(self, name) for name in (*_STEP_ARRAYS, *_EPISODE_ARRAYS)}
 
 
-def default_path(arena: mjflock.Arena, setting: str, episodes: int, seed: int) -> Path:
+def default_path(arena: mjflock.Arena, setting: str, episodes: int, seed: int,
+                 params: mjflock.Params | None = None) -> Path:
     """``data/demos/{arena}-{setting}-{episodes}-s{seed}-{sha}.npz``, relative to the working directory.
 
     ``sha``: the first 8 hex digits of the arena's sha256, so that an edited arena, or another file of the
-    same name, gets demonstrations of its own instead of a refusal of the first one's.
+    same name, gets demonstrations of its own instead of a refusal of the first one's. ``params`` other than
+    the paper's (``--env.*``) add ``-t{hash}``, 8 hex digits of their values, for the same reason.
     """
-    return DEMO_DIR / f"{arena.name}-{setting}-{episodes}-s{seed}-{arena.sha256[:8]}.npz"
+    task = ""
+    if params is not None and _params_dict(params) != _params_dict(mjflock.Params()):
+        task = "-t" + hashlib.sha256(json.dumps(_params_dict(params), sort_keys=True).encode()).hexdigest()[:8]
+    return DEMO_DIR / f"{arena.name}-{setting}-{episodes}-s{seed}-{arena.sha256[:8]}{task}.npz"
 
 
 def _params_dict(params: mjflock.Params) -> dict[str, float | int]:
@@ -303,7 +310,8 @@ def ensure_demos(env: mjflock.FlockEnv, setting: str = "standard", episodes: int
     ``path`` defaults to :func:`default_path`. A file that is there but was made for another env or
     with another setting, number of episodes or seed is refused (:class:`DemoError`), never replaced.
     """
-    path = Path(path) if path is not None else default_path(env.arena, setting, episodes, seed)
+    params = env.default_params if params is None else params
+    path = Path(path) if path is not None else default_path(env.arena, setting, episodes, seed, params)
     if path.exists():
         demos = load_demos(path, env, params)
         m = demos.metadata
@@ -336,13 +344,16 @@ class Args:
     """Replace an existing output file."""
     chunk_size: int = 500
     """Episodes run in parallel at a time (the progress bar moves once per chunk)."""
+    env: mjflock.Params = mjflock.Params()
+    """The task (``--env.*``, as the training commands take it): demonstrations for a run with other task
+    numbers must be made with the same ones."""
 
 
 def main(args: Args) -> Path:
     """Generate and save the dataset ``args`` describes; returns its path."""
     apf.preset(args.setting)
-    env = mjflock.make(args.arena)
-    out = Path(args.out) if args.out else default_path(env.arena, args.setting, args.episodes, args.seed)
+    env = mjflock.make(args.arena, check_env(args.env))
+    out = Path(args.out) if args.out else default_path(env.arena, args.setting, args.episodes, args.seed, args.env)
     if out.exists() and not args.overwrite:
         raise FileExistsError(f"demonstration file {out} already exists; pass --overwrite to replace it or "
                               "choose another --out.")

@@ -31,7 +31,8 @@ def evaluate_folder(run_dir, arena: str | None = None, episodes: int = 1000, key
     if episodes < 1:
         raise ValueError(f"--episodes must be at least 1 (it is {episodes}).")
     policies = load_policies(run_dir)
-    env = policies.env if arena is None else mjflock.make(arena)
+    # Another arena plays the task the policies trained on (the run's --env.* numbers).
+    env = policies.env if arena is None else mjflock.make(arena, policies.env.default_params)
     trained = policies.env
     if (env.num_agents, env.obs_size) != (trained.num_agents, trained.obs_size):
         raise ValueError(

@@ -43,7 +43,7 @@ def load_policies(run_dir) -> Policies:
     record = read_config(run_dir)
     cfg = config_from_json(record, str(path))
     runs = program_runs(cfg)
-    env = mjflock.make(run_arena(run_dir, record))
+    env = mjflock.make(run_arena(run_dir, record), cfg.env)  # the task it was trained on (--env.*)
     check_arena(run_dir, env)
     learner = Learner(env, cfg.learner)
     from training.variants import stacked

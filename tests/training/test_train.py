@@ -587,3 +587,30 @@ def test_evaluate_scores_every_run_on_another_arena_and_refuses_another_flock(un
     assert evaluate.main([str(run_dir), "--episodes", "2", "--out", str(out)]) == 0
     assert json.loads(out.read_text())["episodes"] == 2 and "| pwd |" in capsys.readouterr().out
     assert evaluate.main([str(run_dir), "--episodes", "2", "--out", str(out)]) == 2  # an existing file is kept
+
+
+def test_a_run_trained_on_other_task_numbers_is_loaded_and_scored_with_them(uninterrupted, tmp_path, monkeypatch):
+    import shutil
+
+    from training import evaluate
+    from training.policy import load_policies
+
+    _, run_dir = uninterrupted
+    copy = tmp_path / "run"
+    shutil.copytree(run_dir, copy)
+    record = json.loads((copy / "config.json").read_text())
+    record["env"]["max_steps"] = 7  # as `--env.max-steps 7` records it
+    (copy / "config.json").write_text(json.dumps(record))
+    assert load_policies(copy).env.default_params.max_steps == 7
+    made, real = [], evaluate.mjflock.make
+
+    def make(arena, params=None):  # another arena plays the run's task, not the paper's
+        if arena != "dense":
+            return real(arena, params)
+        made.append(params)
+        raise RuntimeError("enough")
+
+    monkeypatch.setattr(evaluate.mjflock, "make", make)
+    with pytest.raises(RuntimeError, match="enough"):
+        evaluate.evaluate_folder(copy, "dense", episodes=2, progress=False)
+    assert made[0].max_steps == 7

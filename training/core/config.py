@@ -1,9 +1,10 @@
 """What a training program is: its protocol, its method's choices, its runs, and the presets that fill them in.
 
 A program trains variants x forms x seeds on one arena (``RunConfig``). The options come in groups, as the command
-line shows them: the paper's protocol (``--protocol.*``), the learner's hyperparameters and choices
-(``--learner.*``), diagnostics that are not part of any method (``--probe.*``) and compiler settings that change
-no number (``--xla.*``). ``config.json`` records all of it and rebuilds it (:func:`config_from_json`).
+line shows them: the task's numbers (``--env.*``, :class:`mjflock.Params`), the paper's protocol (``--protocol.*``),
+the learner's hyperparameters and choices (``--learner.*``), diagnostics that are not part of any method
+(``--probe.*``) and compiler settings that change no number (``--xla.*``). ``config.json`` records all of it
+and rebuilds it (:func:`config_from_json`).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from typing import Literal, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from mjflock import Params
 from training.core.learner import FORM_FIELDS, Form, LearnerConfig, ProbeConfig
 
 
@@ -122,6 +124,9 @@ class RunConfig:
     ``pip install 'mjflock[tensorboard]'``; off by default: metrics.jsonl is the record)."""
     distributed: bool = False
     """Call ``jax.distributed.initialize()`` first: one process per host, each started with the same command."""
+    env: Params = Params()
+    """The task (``mjflock.Params``: episode limit, arrival distance, speed caps, reward weights and thresholds,
+    start clearances); the paper's Table I by default. ``--env.max-steps 150 --env.w-col 40`` changes two."""
     protocol: Protocol = Protocol()
     learner: LearnerConfig = LearnerConfig()
     probe: ProbeConfig = ProbeConfig()
@@ -145,10 +150,39 @@ class RunConfig:
                              f"({self.protocol.episodes - 1}): a run ends at protocol.episodes anyway.")
         if self.distributed and not self.shard:
             raise ValueError("--distributed needs --shard (the runs are spread over the processes' devices).")
+        check_env(self.env)
         self.protocol.validate()
         self.learner.validate()
         self.probe.validate()
         return self
+
+
+def env_option(name: str) -> str:
+    """The command-line option of the :class:`mjflock.Params` field ``name``: ``--env.max-steps``."""
+    return "--env." + name.replace("_", "-")
+
+
+def env_changes(params: Params) -> dict:
+    """The fields of ``params`` that differ from the paper's (``Params()``), with their values."""
+    default = Params()
+    return {f.name: getattr(params, f.name) for f in dataclasses.fields(Params)
+            if getattr(params, f.name) != getattr(default, f.name)}
+
+
+def check_env(params: Params) -> Params:
+    """``params.validate()``, its refusal naming the ``--env.*`` option(s) whose value it refuses."""
+    try:
+        return params.validate()
+    except ValueError as e:
+        why = str(e).removeprefix("invalid env Params: ")
+        bad = []
+        for name, value in env_changes(params).items():  # the values refused on their own
+            try:
+                Params(**{name: value}).validate()
+            except ValueError:
+                bad.append(f"{env_option(name)} {value}")
+        named = f"{', '.join(bad)}: " if bad else ""
+        raise ValueError(f"invalid task (the --env.* options): {named}{why}") from None
 
 
 # ------------------------------------------------------------------------------------------------- runs
@@ -254,7 +288,8 @@ def config_from_json(d: dict, where: str = "config.json") -> RunConfig:
     if not isinstance(d, dict):
         raise ValueError(f"{where} must hold one JSON object of settings; restore the file.")
     d = _moved(d)
-    groups = {"protocol": Protocol, "learner": LearnerConfig, "probe": ProbeConfig, "xla": XlaConfig}
+    # A folder from before ``env`` was recorded has none: its runs trained on the defaults.
+    groups = {"env": Params, "protocol": Protocol, "learner": LearnerConfig, "probe": ProbeConfig, "xla": XlaConfig}
 
     def fields(cls, values, prefix=""):
         if not isinstance(values, dict):

@@ -24,7 +24,7 @@ import tqdm
 import mjflock
 from training.core import buffer as rb
 from training.core import checkpoint, runfolder
-from training.core.config import Protocol, RunConfig, program_runs, stacked_forms, to_jsonable
+from training.core.config import Protocol, RunConfig, env_changes, env_option, program_runs, stacked_forms, to_jsonable
 from training.core.learner import Learner, Switches
 from training.core.runfolder import EVAL_METRICS
 from training.core.stopping import Deadline, Signals
@@ -46,6 +46,19 @@ def episode_charts(met: dict) -> dict:
             "charts/episode_length": np.asarray(met["length"]) / done}
 
 
+def task_env(config: RunConfig) -> mjflock.FlockEnv:
+    """The env of ``config``: its arena with its task's numbers (``--env.*``); a refusal of the two together
+    (motors too weak for ``--env.accel-max``, starts that ``--env.start-*`` leaves no room for) names the options."""
+    try:
+        return mjflock.make(config.arena, config.env)
+    except mjflock.ArenaError as e:
+        changes = env_changes(config.env)
+        if not changes:
+            raise
+        given = ", ".join(f"{env_option(k)} {v}" for k, v in changes.items())
+        raise mjflock.ArenaError(f"{e} (with {given}: the arena refuses these task numbers)") from None
+
+
 class Program:
     """Train ``config``'s runs (variants x sweep entries x seeds) in one vmapped program.
 
@@ -57,7 +70,7 @@ class Program:
                  command: str = "python -m training.compare"):
         self.cfg = config = config.validate(variants)
         self.variants, self.make_demos, self.command = variants, demos, command
-        self.env = mjflock.make(config.arena)
+        self.env = task_env(config)
         self.learner = Learner(self.env, config.learner, traced_form=bool(config.sweep), probe=config.probe)
         self.runs = program_runs(config)
         sw = [variants[r.variant] for r in self.runs]
