@@ -1,8 +1,8 @@
 """The command line every method shares: ``python -m training.<method> [--preset paper|tuned|cpu|smoke] ...``.
 
 Parse the options (the preset fills the defaults, flags override them), run the training loop
-(``training.core.loop``), then what comes after a finished run: its ``episodes.rrd`` (``viz.record``), its
-``curves.png`` (``viz.plots``) and, if asked, TensorBoard files (``training.export``).
+(``training.core.loop``, which with ``--tensorboard`` writes TensorBoard events after every chunk: ``training.live``),
+then what comes after a finished run: its ``episodes.rrd`` (``viz.record``) and its ``curves.png`` (``viz.plots``).
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ import jax
 import tyro
 
 from mjflock import compile_cache
+from training.core import processes
 from training.core.config import PRESETS, RunConfig, config_from_json
 from training.core.loop import Program
 from training.core.runfolder import RunFolderError, read_config, run_arena
@@ -36,8 +37,12 @@ def _preset_from_argv(argv: list[str]) -> str:
     return "cpu"
 
 
+_PROCESS_FIELDS = ("coordinator_address", "num_processes", "process_id")
+"""Where this process sits in a multi-process run: its own, so a resumed run takes them from its command line."""
+
 _RESUME_FLAGS = {"--resume", "--run-dir", "--run_dir", "--stop-after-seconds", "--stop_after_seconds",
-                 "--stop-after-episodes", "--stop_after_episodes"}
+                 "--stop-after-episodes", "--stop_after_episodes",
+                 *(f"--{f}" for f in _PROCESS_FIELDS), *(f"--{f.replace('_', '-')}" for f in _PROCESS_FIELDS)}
 """The flags a resumed run takes from the command line; every other setting comes from its config.json."""
 
 
@@ -95,11 +100,13 @@ def parse(variants: tuple[str, ...], argv: list[str] | None = None, description:
             raise SystemExit(f"error: --resume: {e}") from None
         given_env = _check_resumed_task(argv, cfg, saved, path)
         cfg = dataclasses.replace(saved, arena=arena, resume=True, run_dir=cfg.run_dir,
-                                  stop_after_seconds=cfg.stop_after_seconds, stop_after_episodes=cfg.stop_after_episodes)
+                                  stop_after_seconds=cfg.stop_after_seconds, stop_after_episodes=cfg.stop_after_episodes,
+                                  **{f: getattr(cfg, f) for f in _PROCESS_FIELDS})
         ignored = sorted({a.split("=", 1)[0] for a in argv if a.startswith("--")} - _RESUME_FLAGS - given_env)
         if ignored:
             print(f"--resume: {path} sets this run; ignoring {', '.join(ignored)} (only --run-dir, "
-                  "--stop-after-seconds and --stop-after-episodes apply to a resumed run).", file=sys.stderr)
+                  "--stop-after-seconds, --stop-after-episodes and the process options apply to a resumed run).",
+                  file=sys.stderr)
     try:
         return cfg.validate(VARIANTS)
     except ValueError as e:
@@ -109,29 +116,26 @@ def parse(variants: tuple[str, ...], argv: list[str] | None = None, description:
 def program(cfg: RunConfig) -> Program:
     """The training program of ``cfg``, with every method's switches and the demonstrations' maker."""
     from training.demos import demo_buffer
+    from training.live import LiveTensorBoard
 
     module = main_module()
     module = module if module is not None and module.startswith("training.") else "training.compare"
-    return Program(cfg, VARIANTS, demos=demo_buffer, command=f"python -m {module}")
+    return Program(cfg, VARIANTS, demos=demo_buffer, command=f"python -m {module}", live_log=LiveTensorBoard)
 
 
 def train(prog: Program) -> dict:
     """Run ``prog``; a finished run then writes what comes after (:func:`after_run`). Returns the loop's results."""
     out = prog.run()
-    if not out.get("stopped"):
+    if not out.get("stopped") and processes.writes():
         after_run(prog, out)
     return out
 
 
 def after_run(prog: Program, results: dict) -> None:
-    """What a finished run writes beside its numbers: episodes.rrd, curves.png and (if asked) TensorBoard files."""
-    run_dir, cfg = prog.run_dir, prog.cfg
+    """What a finished run writes beside its numbers: episodes.rrd and curves.png (its TensorBoard events, if asked,
+    the loop wrote as it went)."""
     record_episodes(prog, results["state"])
-    plot_curves(run_dir)
-    if cfg.tensorboard:
-        from training.export import write_tensorboard
-
-        write_tensorboard(run_dir)
+    plot_curves(prog.run_dir)
 
 
 def record_episodes(prog: Program, ts) -> None:
@@ -172,13 +176,13 @@ def main(variants: tuple[str, ...], description: str) -> dict:
     cfg = parse(variants, description=description, family=FAMILIES.get(main_module() or ""))
     compile_cache.enable()  # a command run again, or resumed, loads its programs instead of compiling them
     try:
-        if cfg.tensorboard:  # refused now rather than after the whole run
+        if cfg.tensorboard:  # refused now rather than after the first chunk
             from training.export import summary_writer
 
             summary_writer()
         prog = program(cfg)
         out = train(prog)
-        if not out.get("stopped"):
+        if not out.get("stopped") and processes.writes():
             print(out["table"])
             print(f"run folder: {prog.run_dir} ({out['seconds']:.0f} s this call)")
     except (FileExistsError, FileNotFoundError, PermissionError, RunFolderError, ValueError) as e:

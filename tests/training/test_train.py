@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import re
 import signal
 import subprocess
 import sys
@@ -123,7 +124,7 @@ def test_stop_after_episodes_ends_after_the_evaluations_it_crossed_and_resumes_t
     full, _ = uninterrupted
     run_dir = tmp_path / "first-part"
     target = program.cfg.protocol.episodes  # 24 in the smoke preset, evaluated at 12
-    out = program.with_changes(run_dir=str(run_dir), stop_after_episodes=12).run()
+    out = program.with_changes(run_dir=str(run_dir), stop_after_episodes=12, tensorboard=True).run()
     assert out["stopped"] and out["signal"] is None
     assert "stopped after --stop-after-episodes 12 (every run has trained as many)" in capsys.readouterr().err
     rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
@@ -134,8 +135,20 @@ def test_stop_after_episodes_ends_after_the_evaluations_it_crossed_and_resumes_t
     assert len(last) == len(VARIANTS) and min(last.values()) >= 12 and min(last.values()) < target
     assert {r["algo"] for r in rows if r.get("point") == "episodes_12"} == set(VARIANTS)
     assert not any(r.get("point") == "final" for r in rows)
-    out = program.with_changes(run_dir=str(run_dir), resume=True).run()  # continued to the end: the same numbers
+    # A command killed after its checkpoint leaves rows (and TensorBoard points) that the resumed run writes again.
+    from training.live import LiveTensorBoard
+
+    ghost = dict(rows[-1], env_steps=10**9, **{"loss/critic": 123.0})
+    runfolder.append_rows(run_dir, [ghost])
+    LiveTensorBoard(run_dir).write([ghost])
+    out = program.with_changes(run_dir=str(run_dir), resume=True, tensorboard=True).run()  # to the same end
     assert out["entries"] == full["entries"]
+    live = _tensorboard(run_dir / "tensorboard")
+    assert 123.0 not in [v for _, v in live[f"{ghost['algo']}-seed0"]["loss/critic"]]
+    from training.export import write_tensorboard
+
+    write_tensorboard(run_dir)
+    assert _tensorboard(run_dir / "tensorboard") == live  # as if it had never stopped
     with pytest.raises(ValueError, match=r"stop_after_episodes .+ between 1 and protocol.episodes - 1 \(23\)"):
         program.with_changes(stop_after_episodes=target)
 
@@ -252,24 +265,52 @@ def test_a_run_refused_while_setting_up_leaves_no_folder(program, tmp_path):
     assert not_demos.read_text() == '{"a": 1}'  # the user's file is left as it was
 
 
-def test_tensorboard_option_and_every_evaluation_on_the_same_episodes(program, uninterrupted, tmp_path):
-    """One more run of the program (the compiled functions shared): --tensorboard writes event files, and
-    every evaluation, of every run and at every point, is given the same key (the same episodes)."""
+def _tensorboard(folder):
+    """Every scalar of every TensorBoard run under ``folder`` (``tensorboard/``), by run and tag."""
+    from test_export import _read_scalars
+
+    return {d.name: _read_scalars(d)[1] for d in sorted(folder.iterdir())} if folder.is_dir() else {}
+
+
+def test_tensorboard_while_the_run_goes_on_and_every_evaluation_on_the_same_episodes(program, uninterrupted, tmp_path,
+                                                                                    capsys):
+    """One more run of the program (the compiled functions shared): --tensorboard writes event files after every
+    chunk, the same an export of metrics.jsonl writes afterwards; the progress bar shows the last chunk's success
+    and return; and every evaluation, of every run and at every point, is given the same key (the same episodes)."""
+    from training.export import write_tensorboard
+
     _, run_dir = uninterrupted
     assert not (run_dir / "tensorboard").exists()  # off by default
     second = program.with_changes(run_dir=str(tmp_path / "tb"), tensorboard=True)
-    keys = []
+    keys, during = [], []
 
     def evaluate(ts, key, num_episodes, total_episodes):
         keys.append(np.asarray(jax.random.key_data(key)))
+        during.append(_tensorboard(tmp_path / "tb" / "tensorboard"))  # what TensorBoard can show now
         return program.programs.evaluate(ts, key, num_episodes, total_episodes)
 
     second.programs = second.programs._replace(evaluate=evaluate)
     train(second)
-    assert any((tmp_path / "tb" / "tensorboard").rglob("events.out.tfevents.*"))
     points = {json.loads(line).get("point") for line in (tmp_path / "tb" / "metrics.jsonl").read_text().splitlines()}
     assert len(keys) >= 3 and {"pretrain", "episodes_12", "final"} <= points
     assert all(np.array_equal(k, keys[0]) for k in keys)
+    # After pretraining, its chunks are there; at 12 episodes, the online chunks before it.
+    assert "pretrain/loss/critic" in during[0]["pwd-seed0"] and "charts/success_rate" not in during[0]["pwd-seed0"]
+    assert "charts/success_rate" in during[1]["maddpg-seed0"] and "eval/success_rate" in during[1]["pwd-seed0"]
+    live = _tensorboard(tmp_path / "tb" / "tensorboard")
+    assert set(live) == {f"{v}-seed0" for v in VARIANTS}
+    write_tensorboard(tmp_path / "tb")  # an export of the same rows, afterwards
+    assert _tensorboard(tmp_path / "tb" / "tensorboard") == live
+    assert re.search(r"online.*success \d\.\d\d, return -?\d+\.\d\d", capsys.readouterr().err)
+
+
+def test_the_progress_note_is_the_mean_over_the_runs_that_ended_episodes():
+    from training.core.loop import progress_note
+
+    charts = {"charts/success_rate": np.array([0.5, np.nan, 1.0, 0.0]),
+              "charts/episode_return": np.array([-1.0, np.nan, -3.0, 9.0])}
+    assert progress_note(charts, np.array([True, True, True, False])) == "success 0.75, return -2.00"
+    assert progress_note(charts, np.array([False, True, False, False])) is None
 
 
 def test_run_folder_is_never_overwritten(program, uninterrupted):

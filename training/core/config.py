@@ -120,10 +120,19 @@ class RunConfig:
     shard: bool = False
     """Spread the runs over every device (a 1-D ``jax.sharding`` mesh named 'runs'); runs must divide evenly."""
     tensorboard: bool = False
-    """Also write metrics.jsonl as TensorBoard event files under run_dir/tensorboard/ at the end (needs
-    ``pip install 'mjflock[tensorboard]'``; off by default: metrics.jsonl is the record)."""
+    """Also write the rows as TensorBoard event files under run_dir/tensorboard/, after every chunk while the run
+    goes on (``tensorboard --logdir run_dir/tensorboard``; needs ``pip install 'mjflock[tensorboard]'``; off by
+    default: metrics.jsonl is the record)."""
     distributed: bool = False
-    """Call ``jax.distributed.initialize()`` first: one process per host, each started with the same command."""
+    """Call ``jax.distributed.initialize()`` first: one process per host (or per GPU), each started with the same
+    command; process 0 writes the run folder, which every process must see (``docs/training.md``)."""
+    coordinator_address: str | None = None
+    """With --distributed: process 0's ``host:port``, where a cluster manager (SLURM, Open MPI, Kubernetes) does
+    not set it; give --num-processes and --process-id with it."""
+    num_processes: int | None = None
+    """With --distributed: how many processes (where no cluster manager says)."""
+    process_id: int | None = None
+    """With --distributed: this process's index, 0 to num_processes - 1 (where no cluster manager says)."""
     env: Params = Params()
     """The task (``mjflock.Params``: episode limit, arrival distance, speed caps, reward weights and thresholds,
     start clearances); the paper's Table I by default. ``--env.max-steps 150 --env.w-col 40`` changes two."""
@@ -150,6 +159,13 @@ class RunConfig:
                              f"({self.protocol.episodes - 1}): a run ends at protocol.episodes anyway.")
         if self.distributed and not self.shard:
             raise ValueError("--distributed needs --shard (the runs are spread over the processes' devices).")
+        if self.distributed and self.run_dir is None:
+            raise ValueError("--distributed needs --run-dir: every process must name the same run folder.")
+        given = [x is not None for x in (self.coordinator_address, self.num_processes, self.process_id)]
+        if any(given) and not (all(given) and self.distributed):
+            raise ValueError("--coordinator-address, --num-processes and --process-id go together, with --distributed.")
+        if all(given) and not 0 <= self.process_id < self.num_processes:
+            raise ValueError(f"--process-id must lie in 0 to --num-processes - 1 ({self.num_processes - 1}).")
         check_env(self.env)
         self.protocol.validate()
         self.learner.validate()

@@ -15,6 +15,7 @@ import sys
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
+from typing import Protocol as Protocol_
 
 import jax
 import jax.numpy as jnp
@@ -23,7 +24,7 @@ import tqdm
 
 import mjflock
 from training.core import buffer as rb
-from training.core import checkpoint, runfolder
+from training.core import checkpoint, processes, runfolder
 from training.core.config import Protocol, RunConfig, env_changes, env_option, program_runs, stacked_forms, to_jsonable
 from training.core.learner import Learner, Switches
 from training.core.runfolder import EVAL_METRICS
@@ -34,16 +35,34 @@ DemoMaker = Callable[[mjflock.FlockEnv, Protocol], rb.BufferState]
 """What makes a program's demonstration buffer from its env and protocol (``training.demos``)."""
 
 
+class LiveLog(Protocol_):
+    """Where a run's rows go besides metrics.jsonl as it appends them (``training.live``: TensorBoard)."""
+
+    def write(self, rows: list[dict]) -> None: ...
+
+    def close(self) -> None: ...
+
+
 def episode_charts(met: dict) -> dict:
     """An online chunk's episode statistics per run: the means over the episodes it ended.
 
     A run that ended no episode in the chunk has none: NaN, written as null in metrics.jsonl, not 0.
     """
-    count = np.asarray(jax.device_get(met["episodes_done"]), dtype=np.float64)
+    count = np.asarray(met["episodes_done"], dtype=np.float64)
     done = np.where(count > 0, count, np.nan)
     return {"charts/success_rate": np.asarray(met["success"]) / done,
             "charts/episode_return": np.asarray(met["return"]) / done,
             "charts/episode_length": np.asarray(met["length"]) / done}
+
+
+def progress_note(charts: dict, mask) -> str | None:
+    """The online bar's note: the last chunk's success rate and return (:func:`episode_charts`), the mean over the
+    runs of ``mask`` that ended an episode in it; None where none did."""
+    success, ret = (np.asarray(charts[k])[np.asarray(mask)] for k in ("charts/success_rate", "charts/episode_return"))
+    ended = np.isfinite(success)
+    if not ended.any():
+        return None
+    return f"success {success[ended].mean():.2f}, return {ret[ended].mean():.2f}"
 
 
 def task_env(config: RunConfig) -> mjflock.FlockEnv:
@@ -63,13 +82,18 @@ class Program:
     """Train ``config``'s runs (variants x sweep entries x seeds) in one vmapped program.
 
     ``variants``: every method's switches by name; ``demos``: makes the demonstrations where a run needs them;
-    ``command``: the command line that continues a stopped run (``python -m training.compare`` if not given).
+    ``command``: the command line that continues a stopped run (``python -m training.compare`` if not given);
+    ``live_log``: makes, from the run folder, where ``--tensorboard`` sends each chunk's rows as the run goes on.
     """
 
     def __init__(self, config: RunConfig, variants: Mapping[str, Switches], demos: DemoMaker | None = None,
-                 command: str = "python -m training.compare"):
+                 command: str = "python -m training.compare", live_log: Callable[[Path], LiveLog] | None = None):
         self.cfg = config = config.validate(variants)
-        self.variants, self.make_demos, self.command = variants, demos, command
+        if config.distributed:  # before anything computes: JAX's backends start with the processes
+            processes.initialize(config.coordinator_address, config.num_processes, config.process_id)
+        if config.tensorboard and live_log is None:
+            raise ValueError("--tensorboard: give the program where to write (training.live.LiveTensorBoard).")
+        self.variants, self.make_demos, self.command, self.live_log = variants, demos, command, live_log
         self.env = task_env(config)
         self.learner = Learner(self.env, config.learner, traced_form=bool(config.sweep), probe=config.probe)
         self.runs = program_runs(config)
@@ -114,16 +138,15 @@ class Program:
         else:
             limit = self.cfg.stop_after_seconds
             why = f"stopped at --stop-after-seconds {limit:g} (the next chunk would have ended past it)"
-        print(f"{why}, checkpoint saved; continue with: {self.command} --run-dir {self.run_dir} --resume",
-              file=sys.stderr, flush=True)
+        if processes.writes():
+            print(f"{why}, checkpoint saved; continue with: {self.command} --run-dir {self.run_dir} --resume",
+                  file=sys.stderr, flush=True)
         return {"stopped": True, "run_dir": str(self.run_dir), "signal": signum}
 
     def _run_sharding(self):
         """Shard every TrainState leaf along its leading (run) axis over all devices."""
         from jax.sharding import AxisType, Mesh, NamedSharding, PartitionSpec
 
-        if self.cfg.distributed:
-            jax.distributed.initialize()
         devices = jax.devices()
         if len(self.runs) % len(devices):
             raise ValueError(
@@ -153,9 +176,9 @@ class Program:
     def _rows(self, kind: str, ts, values: dict, extra: dict | None = None, mask=None) -> list[dict]:
         """One metrics row per run, or per run where ``mask`` holds (NaN values become null: JSON has no NaN)."""
         rows = []
-        host = jax.device_get({"episodes": ts.episodes, "env_steps": ts.env_steps, "updates": ts.nets.updates,
-                               "pretrain_steps": ts.pretrain_steps})
-        vals = jax.device_get(values)
+        host = processes.host({"episodes": ts.episodes, "env_steps": ts.env_steps, "updates": ts.nets.updates,
+                               "pretrain_steps": ts.pretrain_steps, "values": values})
+        vals = host.pop("values")
         for r, run in enumerate(self.runs):
             if mask is not None and not mask[r]:
                 continue
@@ -170,13 +193,19 @@ class Program:
         (``runfolder.summarize``) with the final ``"state"``, or ``{"stopped": True, ...}``."""
         cfg, p = self.cfg, self.cfg.protocol
         t_start = time.time()
+        writer = processes.writes()  # the others compute beside it and write nothing
         run_dir = cfg.run_dir and Path(cfg.run_dir) or runfolder.default_run_dir(cfg.variants, cfg.preset)
-        self.run_dir = run_dir = runfolder.check_folder(run_dir, cfg.resume)
+        self.run_dir = run_dir = runfolder.check_folder(run_dir, cfg.resume)  # every process, before one writes
         if cfg.resume:
             runfolder.check_arena(run_dir, self.env)
-            runfolder.check_writable(run_dir / "checkpoints")
-        demos = self.make_demos(self.env, p) if self.needs_demos else None  # a run refused here leaves no folder
-        if not cfg.resume:
+            if writer:
+                runfolder.check_writable(run_dir / "checkpoints")
+        make_demos = lambda: self.make_demos(self.env, p) if self.needs_demos else None  # noqa: E731
+        demos = make_demos() if writer else None  # a run refused here leaves no folder
+        processes.barrier("run folder checked, demonstrations made")
+        if not writer:
+            demos = make_demos()  # the file the writer made
+        if writer and not cfg.resume:
             runfolder.make_folder(run_dir, self._record())
         metrics = run_dir / runfolder.METRICS
         ckpt_path = run_dir / "checkpoints" / "state.npz"
@@ -185,26 +214,52 @@ class Program:
         if cfg.resume and not ckpt_path.exists():
             # Stopped before its first checkpoint: nothing to continue from, and nothing lost by starting over
             # (the rows it wrote are the ones it writes again).
-            print(f"--resume: {run_dir} has no checkpoint yet; starting the run from its beginning with its "
-                  "config.json", file=sys.stderr)
-            metrics.write_text("")
+            if writer:
+                print(f"--resume: {run_dir} has no checkpoint yet; starting the run from its beginning with its "
+                      "config.json", file=sys.stderr)
+                metrics.write_text("")
         elif cfg.resume:
             ts, host = checkpoint.load(ckpt_path, ts)
-            if self.sharding is not None:
-                ts = jax.device_put(ts, self.sharding)
-            metrics.write_text("".join(metrics.read_text().splitlines(True)[: host["metrics_lines"]]))
-            print(f"resumed {run_dir} at phase {host['phase']}", file=sys.stderr)
-        else:
+            if self.sharding is not None:  # from host arrays: each process places its own runs
+                ts = jax.device_put(jax.tree.map(np.asarray, ts), self.sharding)
+            if writer:
+                metrics.write_text("".join(metrics.read_text().splitlines(True)[: host["metrics_lines"]]))
+                print(f"resumed {run_dir} at phase {host['phase']}", file=sys.stderr)
+        elif writer:
             metrics.write_text("")
+        live = self.live_log(run_dir) if cfg.tensorboard and writer else None
+        try:
+            return self._loop(run_dir, ts, host, demos, live, t_start)
+        finally:
+            if live is not None:
+                live.close()
+
+    def _loop(self, run_dir: Path, ts, host: dict, demos, live: LiveLog | None, t_start: float) -> dict:
+        """:meth:`run` from its state (new, or read from the checkpoint) on."""
+        cfg, p = self.cfg, self.cfg.protocol
+        writer = processes.writes()
+        metrics = run_dir / runfolder.METRICS
+        ckpt_path = run_dir / "checkpoints" / "state.npz"
         last_ckpt = time.time()
         run_s_before = float(host.get("run_s", 0.0))  # the earlier commands' seconds, up to their last checkpoint
 
-        def save():
+        def append(rows):  # metrics.jsonl, and TensorBoard as the run goes on
+            if writer:
+                runfolder.append_rows(run_dir, rows)
+            if live is not None:
+                live.write(rows)
+
+        def save():  # every process, at the same points: the state is gathered from all of them
             nonlocal last_ckpt
-            host["metrics_lines"] = len(metrics.read_text().splitlines())
-            host["run_s"] = run_s_before + time.time() - t_start
-            checkpoint.save(ckpt_path, ts, host)
+            state = processes.host(ts)
+            if writer:
+                host["metrics_lines"] = len(metrics.read_text().splitlines())
+                host["run_s"] = run_s_before + time.time() - t_start
+                checkpoint.save(ckpt_path, state, host)
             last_ckpt = time.time()
+
+        def checkpoint_due():  # by any process's clock: they agree
+            return processes.agree(time.time() - last_ckpt > p.checkpoint_seconds)
 
         def wall():  # the train rows' times: this command's seconds, and the run's over all its commands
             now = time.time() - t_start
@@ -214,32 +269,32 @@ class Program:
 
         def stop_now():  # a signal came, or the next chunk would end past --stop-after-seconds
             deadline.lap()
-            return signals.received is not None or deadline.passed()
+            return processes.agree(signals.received is not None or deadline.passed())
 
         eval_key = self.eval_key()
 
         def evaluate(point_name, mask=None):
             res = self.programs.evaluate(ts, eval_key, p.eval_episodes, p.episodes)
             rows = self._rows("eval", ts, {f"eval/{m}": res[m] for m in EVAL_METRICS}, {"point": point_name}, mask)
-            runfolder.append_rows(run_dir, rows)
+            append(rows)
             host["evals"].extend(rows)
 
         with Signals() as signals:  # Ctrl-C or SIGTERM: stop at the next chunk boundary, with a checkpoint
             if host["phase"] == "pretrain":
                 pretrains = [self.variants[r.variant].pretrain > 0 for r in self.runs]  # the others: no pretrain rows
                 if self.any_pretrain:
-                    done = int(jax.device_get(ts.pretrain_steps).max())
+                    done = int(processes.host(ts.pretrain_steps).max())
                     # ``initial``: a resumed run's bar starts where it stopped, and its rate counts this command only.
-                    bar = tqdm.tqdm(total=p.pretrain_steps, initial=done, desc="pretrain", unit="upd", file=sys.stderr)
+                    bar = tqdm.tqdm(total=p.pretrain_steps, initial=done, desc="pretrain", unit="upd", file=sys.stderr,
+                                    disable=not writer)
                     deadline.phase()
                     while done < p.pretrain_steps:
                         n = min(p.chunk_pretrain, p.pretrain_steps - done)
                         ts, met = self.programs.pretrain(ts, demos, n)
                         done += n
                         bar.update(n)
-                        runfolder.append_rows(run_dir, self._rows("train", ts, met, {"phase": "pretrain"} | wall(),
-                                                                  pretrains))
-                        if time.time() - last_ckpt > p.checkpoint_seconds:
+                        append(self._rows("train", ts, met, {"phase": "pretrain"} | wall(), pretrains))
+                        if checkpoint_due():
                             save()
                         if stop_now():
                             save()
@@ -253,18 +308,20 @@ class Program:
 
             if host["phase"] == "online":
                 online_demos = demos if self.any_online_demo else None
-                episodes = np.asarray(jax.device_get(ts.episodes))
+                episodes = np.asarray(processes.host(ts.episodes))
                 bar = tqdm.tqdm(total=p.episodes * len(self.runs), initial=int(np.minimum(episodes, p.episodes).sum()),
-                                desc="online", unit="ep", file=sys.stderr)
+                                desc="online", unit="ep", file=sys.stderr, disable=not writer)
                 deadline.phase()
                 while episodes.min() < p.episodes:
                     ts, met = self.programs.online(ts, online_demos, p.chunk_online, p.episodes)
-                    new = np.asarray(jax.device_get(ts.episodes))
+                    met, new = processes.host((met, ts.episodes))
+                    charts = episode_charts(met)
+                    if (note := progress_note(charts, episodes < p.episodes)) is not None:
+                        bar.set_postfix_str(note, refresh=False)  # shown by the update below
                     bar.update(int(np.minimum(new, p.episodes).sum() - np.minimum(episodes, p.episodes).sum()))
                     # Runs that had already finished idle through the others' last chunks: they get no row.
                     losses = {k: v for k, v in met.items() if k.startswith("loss/")}
-                    runfolder.append_rows(run_dir, self._rows("train", ts, episode_charts(met) | losses,
-                                                              {"phase": "online"} | wall(), episodes < p.episodes))
+                    append(self._rows("train", ts, charts | losses, {"phase": "online"} | wall(), episodes < p.episodes))
                     episodes = new
                     for point in p.eval_points:
                         if point == p.episodes:
@@ -274,7 +331,7 @@ class Program:
                         if any(crossed):
                             evaluate(f"episodes_{point}", crossed)
                             host["done_points"] += [f"{point}:{i}" for i, c in enumerate(crossed) if c]
-                    if time.time() - last_ckpt > p.checkpoint_seconds:
+                    if checkpoint_due():
                         save()
                     timed = stop_now()
                     enough = cfg.stop_after_episodes is not None and episodes.min() >= cfg.stop_after_episodes
@@ -287,5 +344,7 @@ class Program:
                 host["phase"] = "done"
                 save()
 
-        results = runfolder.summarize(run_dir, host["evals"])
+        results = runfolder.summarize(run_dir, host["evals"], write=writer)
+        if jax.process_count() > 1:  # what comes after a run reads it on one process: its arrays, gathered
+            ts = processes.host(ts)
         return results | {"state": ts, "seconds": time.time() - t_start}

@@ -229,8 +229,9 @@ def check_arena(run_dir: Path, env) -> None:
 
 
 # ------------------------------------------------------------------------------------------------- summaries
-def summarize(run_dir: Path, evals: list[dict]) -> dict:
-    """Mean and 95% bootstrap CI over seeds per (variant, evaluation point); writes eval.json and results.md."""
+def summarize(run_dir: Path, evals: list[dict], write: bool = True) -> dict:
+    """Mean and 95% bootstrap CI over seeds per (variant, evaluation point); writes eval.json and results.md
+    (unless not ``write``: a process of a multi-process run other than the one that writes)."""
     table = {}
     for row in evals:
         table.setdefault((row["algo"], row["point"]), []).append(row)
@@ -252,6 +253,8 @@ def summarize(run_dir: Path, evals: list[dict]) -> dict:
     lines.append("\nEach cell: the mean over seeds [its 95% percentile bootstrap interval]; one seed, its number "
                  "alone. With few seeds the interval is narrower than 95% coverage (two seeds: their range).")
     text = "\n".join(lines)
+    if not write:
+        return {"table": text, "entries": out, "run_dir": str(run_dir)}
     (run_dir / "eval.json").write_text(json.dumps({"evaluations": evals, "table": out}, indent=2))
     (run_dir / "results.md").write_text(text + "\n")
     return {"table": text, "entries": out, "run_dir": str(run_dir)}
