@@ -201,8 +201,9 @@ class FlockEnv:
         # states to the bit (tests/mjflock/test_env.py); benchmarks/iteration_latency.py times both.
         if m.opt.jacobian == mujoco.mjtJacobian.mjJAC_AUTO:
             m.opt.jacobian = mujoco.mjtJacobian.mjJAC_SPARSE
-        self._mjx_model = mjx.put_model(m)
-        self._data0 = mjx.make_data(self._mjx_model)
+        # On this process's first device: MJX's default, jax.devices()[0], is process 0's in a multi-process run.
+        self._mjx_model = mjx.put_model(m, device=jax.local_devices()[0])
+        self._data0 = mjx.make_data(self._mjx_model, device=jax.local_devices()[0])
         a = arena
         self.num_agents = a.num_agents
         self.num_rays = a.num_rays
