@@ -90,6 +90,25 @@ def test_the_signed_polar_head_puts_no_force_at_the_tanh_centre(env):
     assert abs(float(jax.grad(partial(force_size, polar))(jnp.float32(-3.0)))) < 0.01
 
 
+def test_critics_on_forces_see_the_force_each_head_means(env):
+    """``critic_action='force'``: Q_i takes the forces the outputs mean; 'output' takes the outputs themselves."""
+    obs = jax.random.normal(jax.random.PRNGKey(0), (4, env.num_agents, env.obs_size))
+    u = jax.random.uniform(jax.random.PRNGKey(1), (4, env.num_agents, 2), minval=-1.0, maxval=1.0)
+    base = Learner(env, SMALL)
+    critic = base.critic.init(jax.random.PRNGKey(2), obs[0], u[0])
+    for head, force in (("polar", force_vector(u)), ("polar_signed", None), ("cartesian", u)):
+        on_output = Learner(env, dataclasses.replace(SMALL, action_head=head))
+        on_force = Learner(env, dataclasses.replace(SMALL, action_head=head, critic_action="force"))
+        if force is None:  # the signed head: m along the angle, by hand
+            ang = jnp.pi * u[..., 1]
+            force = u[..., :1] * jnp.stack([jnp.cos(ang), jnp.sin(ang)], -1)
+        scaled = obs * base.critic_ratio
+        np.testing.assert_allclose(on_force._q(critic, obs, u, on_force.form), base.critic.apply(critic, scaled, force),
+                                   rtol=1e-5, atol=1e-6)
+        np.testing.assert_array_equal(on_output._q(critic, obs, u, on_output.form), base.critic.apply(critic, scaled, u))
+        assert dataclasses.replace(on_force.form, critic_force=0.0) == on_output.form
+
+
 def test_ou_noise_follows_its_recursion_and_gaussian_noise_has_no_state(env):
     ou = Learner(env, dataclasses.replace(SMALL, noise="ou", ou_theta=0.25, ou_sigma=0.5))
     gauss = Learner(env, SMALL)
@@ -130,9 +149,10 @@ def test_ou_state_restarts_at_every_episode_start(env):
 
 def test_traced_forms_compute_what_static_ones_do(env):
     """One online chunk of a run whose form is traced (as in a sweep) against the same form as Python numbers: the
-    paper's form, where every switch differs from the default (each traced switch selects between both sides, so
-    a wrong side shows here; one config keeps CI's compile time down)."""
-    for cfg in (dataclasses.replace(SMALL, input_scaling="none", action_head="polar", noise="ou"),):
+    paper's form with the signed head and critics on forces, where every switch differs from the default (each
+    traced switch selects between both sides, so a wrong side shows here; one config keeps CI's compile time down)."""
+    for cfg in (dataclasses.replace(SMALL, input_scaling="none", action_head="polar_signed", critic_action="force",
+                                    noise="ou"),):
         static, traced = Learner(env, cfg), Learner(env, cfg, traced_form=True)
         ts = jax.jit(traced.init)(jax.random.PRNGKey(0), VARIANTS["maddpg"], _traced(traced.form))
         rows = jax.tree.map(lambda x: jax.random.uniform(jax.random.PRNGKey(2), (16,) + x.shape).astype(x.dtype),

@@ -71,6 +71,11 @@ class LearnerConfig:
     no force at m = 0 (``networks.signed_polar_force`` says why). 'cartesian' (ours): a force on the unit
     disk, which the env's action is made from (``networks.cartesian_head`` says why); the critic and BC see
     forces."""
+    critic_action: Literal["output", "force"] = "output"
+    """What the critics take of each agent's action: the actor's output (the paper's Q_i(o, a_1..a_n); for the
+    polar heads a magnitude and an angle), or 'force': the force that output means (for 'cartesian' the
+    same). A probe of why the paper's heads learn slowly or not at all: Q over (magnitude, angle) is flat in
+    the angle at no force and jumps at the angle's seam, Q over forces is neither."""
     noise: Literal["gaussian", "ou"] = "gaussian"
     """Exploration noise, added to the actor's output (a polar action or a force, by ``action_head``).
     'gaussian' (ours): independent, std ``noise_start`` decaying linearly to ``noise_end`` over the episodes
@@ -125,6 +130,7 @@ class LearnerConfig:
             (self.input_scaling in ("fixed", "none"), "input_scaling must be 'fixed' or 'none'"),
             (self.action_head in ("cartesian", "polar", "polar_signed"),
              "action_head must be 'cartesian', 'polar' or 'polar_signed'"),
+            (self.critic_action in ("output", "force"), "critic_action must be 'output' or 'force'"),
             (self.noise in ("gaussian", "ou"), "noise must be 'gaussian' or 'ou'"),
             (self.noise_start >= 0 and self.noise_end >= 0, "noise_start and noise_end must be >= 0"),
             (0 <= self.ou_theta <= 1 and self.ou_sigma >= 0, "ou_theta must lie in [0, 1] and ou_sigma be >= 0"),
@@ -174,7 +180,7 @@ class ProbeConfig:
         return self
 
 
-FORM_FIELDS = ("input_scaling", "action_head", "noise", "noise_start", "noise_end", "ou_theta", "ou_sigma",
+FORM_FIELDS = ("input_scaling", "action_head", "critic_action", "noise", "noise_start", "noise_end", "ou_theta", "ou_sigma",
                "eval_noise", "learning_starts")
 """The :class:`LearnerConfig` fields a run carries as traced numbers (:class:`Form`): runs that differ in them
 train side by side in one program (``RunConfig.sweep``)."""
@@ -194,6 +200,8 @@ class Form:
     """1: ``action_head`` 'polar' (the env's action); 0: another head."""
     signed: Any
     """1: ``action_head`` 'polar_signed' (a signed magnitude and an angle); 0: another head."""
+    critic_force: Any
+    """1: ``critic_action`` 'force'; 0: the actor's output."""
     ou: Any
     """1: ``noise`` 'ou'; 0: Gaussian."""
     noise_start: Any
@@ -209,7 +217,7 @@ class Form:
     def of(cls, cfg: LearnerConfig) -> Form:
         """The form of ``cfg``, as Python numbers (``jax.tree.map(jnp.stack, ...)`` batches several)."""
         return cls(scaled=float(cfg.input_scaling == "fixed"), polar=float(cfg.action_head == "polar"),
-                   signed=float(cfg.action_head == "polar_signed"),
+                   signed=float(cfg.action_head == "polar_signed"), critic_force=float(cfg.critic_action == "force"),
                    ou=float(cfg.noise == "ou"), noise_start=cfg.noise_start, noise_delta=cfg.noise_end - cfg.noise_start,
                    ou_theta=cfg.ou_theta, ou_sigma=cfg.ou_sigma, eval_noise=float(cfg.eval_noise == "exploring"),
                    learning_starts=int(cfg.learning_starts))
@@ -359,7 +367,14 @@ class Learner:
 
     def _q(self, critic_params, obs, u, form: Form):
         """Q_i from actor-scaled joint observations (the critic rescales the other agents' positions)."""
+        u = pick(form.critic_force, lambda: self.force_of(u, form), lambda: u)
         return self.critic.apply(critic_params, pick(form.scaled, lambda: obs * self.critic_ratio, lambda: obs), u)
+
+    @staticmethod
+    def force_of(u, form: Form):
+        """The force (..., 2) that actor outputs ``u`` mean, in units of the largest force."""
+        return pick(form.polar, lambda: force_vector(jnp.clip(u, -1.0, 1.0)),
+                    lambda: pick(form.signed, lambda: signed_polar_force(u), lambda: u))
 
     def _with_action(self, action, i, a_i):
         """``action`` (M, n, 2) with agent i's replaced by ``a_i`` (M, 2): ``action.at[:, i].set(a_i)`` as a select.
