@@ -116,9 +116,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--programs", nargs="+", default=DEFAULT_PROGRAMS, choices=list(PROGRAMS),
                     help=f"which programs, in order (default: {' '.join(DEFAULT_PROGRAMS)}; table2 + ablations "
                          "are main split in two)")
-    ap.add_argument("--preset", default="paper", choices=["paper", "cpu", "smoke"],
-                    help="the schedule of new programs: paper (the paper's protocol), cpu (the CPU default's) or smoke "
-                         "(seconds, for trying the script)")
+    ap.add_argument("--preset", default="paper", choices=["paper", "paper_force_critic", "tuned", "cpu", "smoke"],
+                    help="the preset of new programs (training/core/config.py PRESETS): paper, paper_force_critic or "
+                         "tuned (the paper's protocol), cpu (the CPU default's) or smoke (seconds, for trying the script)")
     ap.add_argument("--seeds", type=int, default=10, help="seeds per variant (the paper: 3)")
     ap.add_argument("--first-seed", type=int, default=0,
                     help="the first of those seeds (default 0); past 0, the programs' folders are <program>_s<N>, "

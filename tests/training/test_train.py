@@ -445,6 +445,10 @@ def test_presets_set_the_update_order_the_same_on_every_backend_and_paper_is_the
     assert (paper.learner.sample_first, tuned.learner.sample_first, cpu.learner.sample_first) == (False, True, False)
     assert {k: getattr(paper.learner, k) for k in PAPER_FORM} == PAPER_FORM
     assert (paper.learner.input_scaling, paper.learner.action_head, paper.learner.noise) == ("none", "polar", "ou")
+    assert paper.learner.critic_action == "output"  # the paper's Q_i takes the actions
+    forces = parse(("pwd",), ["--preset", "paper_force_critic"])
+    assert dataclasses.replace(forces.learner, critic_action="output") == paper.learner
+    assert forces.learner.critic_action == "force" and forces.protocol == paper.protocol
     for ours in (tuned, cpu):
         assert (ours.learner.input_scaling, ours.learner.action_head, ours.learner.noise) == ("fixed", "cartesian",
                                                                                               "gaussian")

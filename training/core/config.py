@@ -88,9 +88,10 @@ class XlaConfig:
 class RunConfig:
     """One training program: variants x forms x seeds on one arena."""
 
-    preset: Literal["cpu", "paper", "tuned", "smoke"] = "cpu"
+    preset: Literal["cpu", "paper", "paper_force_critic", "tuned", "smoke"] = "cpu"
     """Which built-in protocol and choices the other defaults come from (``PRESETS``): 'paper' the paper's
-    protocol and method as it reads, 'tuned' the same protocol with our choices, 'cpu' our choices on a schedule
+    protocol and method as it reads, 'paper_force_critic' the same with critics that take the force each action
+    means (the one change under which the paper's actors learn), 'tuned' the paper's protocol with our choices, 'cpu' our choices on a schedule
     for a 2-core CPU, 'smoke' seconds for tests."""
     arena: str = "flocking"
     """Arena name (``mjflock.registered()``) or path to an MJCF file."""
@@ -354,6 +355,11 @@ Ornstein-Uhlenbeck process (theta 0.15, sigma 0.2); evaluation of the actors as 
 exploration"); updates from the first full minibatch (Algorithm 1 updates at every step and names no warm-up); and
 every transition stored before the iteration's minibatches are drawn, as Algorithm 1 orders it."""
 
+PAPER_FORCE_CRITIC_FORM = PAPER_FORM | dict(critic_action="force")
+"""The paper's method with one change: each critic takes the force an agent's (magnitude, angle) action means
+instead of the action's two numbers. Read literally the paper's method learns nothing (its actors settle on no
+force); with critics on forces its actors learn (``docs/results.md``, "Why the paper's head does not learn")."""
+
 TUNED_FORM = dict(sample_first=True)
 """The 'tuned' preset's one change to ``LearnerConfig``'s defaults: an iteration's minibatches are drawn before its
 transitions are stored (a transition joins the minibatches one iteration later), so that a GPU can run the update
@@ -362,6 +368,8 @@ beside the env step: about 78 against 100 µs per iteration of the paper's proto
 PRESETS: dict[str, tuple[Protocol, LearnerConfig]] = {
     # The paper's protocol and method (Section V.A, Table I, Algorithm 1); PAPER_FORM lists what that changes.
     "paper": (Protocol(), LearnerConfig(**PAPER_FORM)),
+    # The same with critics on forces (PAPER_FORCE_CRITIC_FORM): the paper's actors, a critic that lets them learn.
+    "paper_force_critic": (Protocol(), LearnerConfig(**PAPER_FORCE_CRITIC_FORM)),
     # The paper's protocol with our choices: fixed input scaling, Cartesian force head, decaying Gaussian noise,
     # noise-free evaluation, updates after 1,000 transitions, minibatches drawn before the store.
     "tuned": (Protocol(), LearnerConfig(**TUNED_FORM)),
