@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import os
 import platform
 import statistics
 import time
@@ -35,6 +36,22 @@ def generated(agents: int) -> str:
     radius = max(1.5, float(2 * need / 2 * (agents / 0.9069) ** 0.5))
     area = max(12.0, 2 * radius + 6)
     return arenas.build(agents=agents, start_radius=radius, obstacle_area=area, map_size=max(36.0, 2 * area + 12))
+
+
+def cpu_name() -> str:
+    """The CPU's model name as the kernel reports it (Linux), with its core count and whether it has AVX-512:
+    CPUs of one name differ, and a figure must say which one it came from."""
+    name, flags = platform.processor() or platform.machine(), ""
+    try:
+        for line in open("/proc/cpuinfo"):
+            key, _, value = line.partition(":")
+            if key.strip() == "model name" and name in ("", platform.machine()):
+                name = value.strip()
+            elif key.strip() == "flags" and not flags:
+                flags = value
+    except OSError:
+        pass
+    return f"{name}, {os.cpu_count()} cores, {'AVX-512' if 'avx512f' in flags.split() else 'no AVX-512'}"
 
 
 def arena_list(which: list[str]) -> list[tuple[str, str]]:
@@ -108,7 +125,7 @@ def main(argv: list[str] | None = None) -> None:
     lines = [
         f"Command: `python -m benchmarks.reset_cost --envs {args.envs}`  ",
         f"Date: {datetime.date.today()}; device: {device.device_kind} ({device.platform}), "
-        f"{platform.processor() or platform.machine()}; jax {jax.__version__}; {args.envs} envs, scans of {STEPS} "
+        f"{cpu_name()}; jax {jax.__version__}; {args.envs} envs, scans of {STEPS} "
         "steps, random actions in [-1, 1]",
         "",
         "| arena | agents | valid draws | step/s | with auto-reset | ratio | ended per env-step | draws/s |",

@@ -1,0 +1,79 @@
+"""Env speed and the APF demonstrator's success against the number of agents, on arenas made by one function.
+
+    python -m benchmarks.agent_scaling                                   # 2-core CPU: 512 envs
+    python -m benchmarks.agent_scaling --envs 32768 --out FILE.md        # one GPU at a large batch
+
+Each flock size gets ``benchmarks.reset_cost.generated(n)``: the paper's arena (walls, 5 round and 5 square
+obstacles) with a start disk twice the radius of the tightest packing of the agents' start disks, and the obstacles
+and map grown with it. Per size: env steps/s of ``env.step_autoreset_batch`` with random actions (a ``lax.scan`` of
+16 steps, median of ``--reps`` after a warm-up; ``reset_cost.measure``), agent-steps/s (the same times the agents),
+the bytes of one env's state, and the success, length and flock distance of ``training.apf`` (standard setting) on
+``--apf-episodes`` fresh episodes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+import mjflock
+from benchmarks.reset_cost import cpu_name, generated, measure
+from training import apf
+
+
+def state_bytes(env: mjflock.FlockEnv) -> int:
+    """Bytes of one env's state (every leaf of ``env.reset``'s result)."""
+    shapes = jax.eval_shape(env.reset, jax.random.PRNGKey(0))
+    return int(sum(np.prod(x.shape) * x.dtype.itemsize for x in jax.tree.leaves(shapes)))
+
+
+def main(argv: list[str] | None = None) -> list[dict]:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--agents", type=int, nargs="+", default=[3, 8, 16, 32, 64])
+    ap.add_argument("--envs", type=int, default=512)
+    ap.add_argument("--reps", type=int, default=9)
+    ap.add_argument("--apf-episodes", type=int, default=200)
+    ap.add_argument("--out", type=Path, help="also write the table here (Markdown)")
+    args = ap.parse_args(argv)
+    if min(args.agents) < 2 or args.envs < 1 or args.reps < 1 or args.apf_episodes < 1:
+        ap.error("--agents must be at least 2 each, and --envs, --reps and --apf-episodes at least 1")
+    device = jax.devices()[0]
+    lines = [
+        f"Command: `python -m benchmarks.agent_scaling --envs {args.envs} --apf-episodes {args.apf_episodes}`  ",
+        f"Date: {datetime.date.today()}; device: {device.device_kind} ({device.platform}), "
+        f"{cpu_name()}; jax {jax.__version__}; {args.envs} envs, random actions "
+        "in [-1, 1], auto-reset on",
+        "",
+        "| agents | rays per agent | env steps/s | agent-steps/s | vs 3 agents (agent-steps) | state bytes/env | "
+        "APF success | APF length | APF flock distance | seconds |",
+        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    print("\n".join(lines), flush=True)
+    rows = []
+    for n in args.agents:
+        t0 = time.perf_counter()
+        source = generated(n)
+        r = measure(source, args.envs, args.reps)
+        env = mjflock.make(source)
+        m = apf.evaluate_apf(env, apf.preset("standard"), jax.random.PRNGKey(n), args.apf_episodes)
+        row = dict(agents=n, rays=env.num_rays, env_steps=r["auto"], agent_steps=r["auto"] * n,
+                   state_bytes=state_bytes(env), apf=m, seconds=time.perf_counter() - t0)
+        rows.append(row)
+        base = rows[0]["agent_steps"]
+        line = (f"| {n} | {env.num_rays} | {row['env_steps']:.3g} | {row['agent_steps']:.3g} | "
+                f"{row['agent_steps'] / base:.2f} | {row['state_bytes']:,} | {m['success_rate']:.3f} | "
+                f"{m['length']:.1f} | {m['flock_distance']:.2f} | {row['seconds']:.0f} |")
+        print(line, flush=True)
+        lines.append(line)
+    if args.out:
+        args.out.write_text("# Env speed and APF success against the number of agents\n\n" + "\n".join(lines) + "\n")
+    return rows
+
+
+if __name__ == "__main__":
+    main()
