@@ -17,6 +17,7 @@ pretraining of the methods that pretrain: :func:`marl_eval_data` says why they a
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 from collections.abc import Iterable, Sequence
@@ -129,7 +130,18 @@ def summary_writer():
     except ImportError:
         raise ExportError("TensorBoard files need tensorboardX, which is not installed: "
                           "pip install 'mjflock[tensorboard]' (or pip install tensorboardX).") from None
-    return SummaryWriter
+    def unique(logdir: str, **kwargs):
+        # tensorboardX names an event file by the second it was opened and the host: a second writer opened in the
+        # same folder within that second (a resumed run's live log right after it rewrote the folder) would write
+        # over the first one's file. A per-writer suffix keeps them apart, numbered so that names sort in the order
+        # the files were opened.
+        return SummaryWriter(logdir, filename_suffix=f".{os.getpid()}.{next(_WRITERS):06d}", **kwargs)
+
+    return unique
+
+
+_WRITERS = itertools.count()
+"""Numbers the event files this process opens (:func:`summary_writer`)."""
 
 
 def _marl_metrics(row: dict[str, Any], where: str) -> dict[str, list[float]]:

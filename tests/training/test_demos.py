@@ -193,7 +193,7 @@ def test_default_path_tells_edited_arenas_apart(env, tmp_path):
 
 def test_cli(env, tmp_path, capsys, monkeypatch):
     # The session env stands in for mjflock.make so that the compiled rollout is reused.
-    monkeypatch.setattr(mjflock, "make", lambda arena: env)
+    monkeypatch.setattr(mjflock, "make", lambda arena, params=None: env)
     out = tmp_path / "cli.npz"
     args = tyro.cli(demos.Args, args=["--episodes", str(EPISODES), "--chunk-size", str(CHUNK), "--seed", "0",
                                       "--out", str(out)])
