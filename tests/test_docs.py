@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -13,12 +15,22 @@ DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 """The pages a reader follows: the README and docs/."""
 
 
-def test_the_python_examples_of_the_readme_and_docs_run():
-    blocks = [b for page in DOCS for b in re.findall(r"```python\n(.*?)```", page.read_text(), flags=re.S)]
-    assert len(blocks) >= 4
+def _run_examples(pages, at_least: int):
+    blocks = [b for page in pages for b in re.findall(r"```python\n(.*?)```", page.read_text(), flags=re.S)]
+    assert len(blocks) >= at_least
     code = "\n".join(f"exec({b!r}, {{}})" for b in blocks)
     p = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-3000:]
+
+
+def test_the_python_examples_of_the_readme_run():
+    _run_examples(DOCS[:1], at_least=2)
+
+
+@pytest.mark.slow(reason="the guides' examples compile a dozen env programs in a fresh process: about 90 s on a "
+                         "2-core CPU; the README's run by default")
+def test_the_python_examples_of_the_docs_run():
+    _run_examples(DOCS[1:], at_least=4)
 
 
 def test_the_commands_of_the_readme_and_docs_name_real_modules_and_options():

@@ -132,7 +132,8 @@ def test_broken_arena_is_refused_with_one_clear_error(xml, match):
     refused(xml, match)
 
 
-@pytest.mark.parametrize("kept", ["round", pytest.param("square", marks=pytest.mark.slow), "none"])
+@pytest.mark.parametrize("kept", ["round", pytest.param("square", marks=pytest.mark.slow),  # CI's 15 min
+                                  pytest.param("none", marks=pytest.mark.slow)])
 def test_an_arena_with_one_kind_of_drawn_obstacle_or_none_draws_layouts(kept):
     """Round-only (and square-only, and no obstacle bodies beside ``obstacle_area``) arenas draw their layouts."""
     xml = FLOCKING
@@ -206,7 +207,8 @@ def test_register_round_trip_and_errors(registry, tmp_path):
     assert "missing" not in mjflock.registered()
 
 
-@pytest.mark.parametrize("num_agents, num_rays", [(3, 11), (2, 5)])
+@pytest.mark.parametrize("num_agents, num_rays", [  # the second shape behind the marker (CI's 15 min)
+    pytest.param(3, 11, marks=pytest.mark.slow), (2, 5)])
 def test_users_arena_just_works(registry, tmp_path, num_agents, num_rays):
     """Other ray counts and flock sizes: register, make by name, reset and step; rays match mj_ray."""
     xml = FLOCKING if num_agents == 3 else without_agent2(FLOCKING)

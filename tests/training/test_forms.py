@@ -166,17 +166,18 @@ def test_traced_forms_compute_what_static_ones_do(env):
 
 
 def test_evaluation_noise_plays_the_training_noise_only_when_asked(env):
+    """One traced program plays both forms (as a sweep would), beside the noise-free form compiled as Python
+    numbers: two compiles instead of three keep CI's time down."""
     quiet = Learner(env, SMALL)
     loud = Learner(env, dataclasses.replace(SMALL, eval_noise="exploring", noise_start=1.0, noise_end=1.0))
     ts = jax.jit(quiet.init)(jax.random.PRNGKey(0), VARIANTS["maddpg"])
     key = jax.random.PRNGKey(5)
-    play = jax.jit(lambda learner, ts: evaluate(learner, ts, key, 8, 100), static_argnums=0)
-    a, b = play(quiet, ts), play(loud, ts.replace(form=loud.form))
-    assert float(a["force"]) != pytest.approx(float(b["force"]), rel=1e-3)  # noise moves the agents
-    # noise-free is the actor's own rollout, traced or not
     traced = Learner(env, SMALL, traced_form=True)
-    c = jax.jit(lambda ts: evaluate(traced, ts, key, 8, 100))(ts.replace(form=_traced(quiet.form)))
-    for m in a:
+    play = jax.jit(lambda ts: evaluate(traced, ts, key, 8, 100))
+    a = jax.jit(lambda ts: evaluate(quiet, ts, key, 8, 100))(ts)
+    b, c = play(ts.replace(form=_traced(loud.form))), play(ts.replace(form=_traced(quiet.form)))
+    assert float(a["force"]) != pytest.approx(float(b["force"]), rel=1e-3)  # noise moves the agents
+    for m in a:  # noise-free is the actor's own rollout, traced or not
         assert float(c[m]) == pytest.approx(float(a[m]), rel=1e-5, abs=1e-6)
 
 
