@@ -91,8 +91,8 @@ class RunConfig:
     preset: Literal["cpu", "paper", "paper_force_critic", "tuned", "smoke"] = "cpu"
     """Which built-in protocol and choices the other defaults come from (``PRESETS``): 'paper' the paper's
     protocol and method as it reads, 'paper_force_critic' the same with critics that take the force each action
-    means (the one change under which the paper's actors learn), 'tuned' the paper's protocol with our choices, 'cpu' our choices on a schedule
-    for a 2-core CPU, 'smoke' seconds for tests."""
+    means (the one change under which the paper's actors learn), 'tuned' the paper's protocol with our choices,
+    'cpu' our choices on a schedule for a 2-core CPU, 'smoke' seconds for tests."""
     arena: str = "flocking"
     """Arena name (``mjflock.registered()``) or path to an MJCF file."""
     variants: tuple[str, ...] = ("pwd",)

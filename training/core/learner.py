@@ -22,8 +22,15 @@ from flax import struct
 from mjflock.env import FlockEnv, Params, action_from_force, force_vector
 from training.core import buffer as rb
 from training.core import losses, optim
-from training.core.networks import (Actor, Critic, cartesian_head, init_agents, polar_head, signed_polar_force,
-                                    signed_polar_of_action)
+from training.core.networks import (
+    Actor,
+    Critic,
+    cartesian_head,
+    init_agents,
+    polar_head,
+    signed_polar_force,
+    signed_polar_of_action,
+)
 
 LOSS_METRICS = ("loss/critic", "loss/td", "loss/actor", "loss/pg", "loss/bc", "loss/qfilter_kept")
 """The losses an update reports, each the mean over agents, in the order of :meth:`Learner.update`'s vector."""
