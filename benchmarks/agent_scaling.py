@@ -9,12 +9,19 @@ and map grown with it. Per size: env steps/s of ``env.step_autoreset_batch`` wit
 16 steps, median of ``--reps`` after a warm-up; ``reset_cost.measure``), agent-steps/s (the same times the agents),
 the bytes of one env's state, and the success, length and flock distance of ``training.apf`` (standard setting) on
 ``--apf-episodes`` fresh episodes.
+
+``--training``: a second table, one run of the paper's sizes (1 env, one minibatch-32 update per agent per
+iteration, MADDPG; ``benchmarks/train_throughput.py``'s measure) per flock size: the centralised critic's input,
+the replay buffer's bytes at ``--train-buffer`` transitions, the latency of a pretraining update and of an online
+iteration, and the compile. A flock whose buffer would exceed ``--max-buffer-gib`` is reported, not allocated.
 """
 
 from __future__ import annotations
 
 import argparse
 import datetime
+import shlex
+import sys
 import time
 from pathlib import Path
 
@@ -38,13 +45,17 @@ def main(argv: list[str] | None = None) -> list[dict]:
     ap.add_argument("--envs", type=int, default=512)
     ap.add_argument("--reps", type=int, default=9)
     ap.add_argument("--apf-episodes", type=int, default=200)
+    ap.add_argument("--training", action="store_true", help="also time training at each flock size")
+    ap.add_argument("--training-only", action="store_true", help="the training table alone")
+    ap.add_argument("--train-buffer", type=int, default=300_000, help="replay capacity of the timed runs (the paper's)")
+    ap.add_argument("--max-buffer-gib", type=float, default=4.0)
     ap.add_argument("--out", type=Path, help="also write the table here (Markdown)")
     args = ap.parse_args(argv)
     if min(args.agents) < 2 or args.envs < 1 or args.reps < 1 or args.apf_episodes < 1:
         ap.error("--agents must be at least 2 each, and --envs, --reps and --apf-episodes at least 1")
     device = jax.devices()[0]
     lines = [
-        f"Command: `python -m benchmarks.agent_scaling --envs {args.envs} --apf-episodes {args.apf_episodes}`  ",
+        f"Command: `python -m benchmarks.agent_scaling {shlex.join(sys.argv[1:] if argv is None else argv)}`  ",
         f"Date: {datetime.date.today()}; device: {device.device_kind} ({device.platform}), "
         f"{cpu_name()}; jax {jax.__version__}; {args.envs} envs, random actions "
         "in [-1, 1], auto-reset on",
@@ -53,9 +64,13 @@ def main(argv: list[str] | None = None) -> list[dict]:
         "APF success | APF length | APF flock distance | seconds |",
         "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
-    print("\n".join(lines), flush=True)
     rows = []
-    for n in args.agents:
+    if args.training_only:
+        lines = lines[:2]
+        args.training = True
+    else:
+        print("\n".join(lines), flush=True)
+    for n in args.agents if not args.training_only else ():
         t0 = time.perf_counter()
         source = generated(n)
         r = measure(source, args.envs, args.reps)
@@ -70,9 +85,40 @@ def main(argv: list[str] | None = None) -> list[dict]:
                 f"{m['length']:.1f} | {m['flock_distance']:.2f} | {row['seconds']:.0f} |")
         print(line, flush=True)
         lines.append(line)
+    if args.training:
+        lines += ["", *training_table(args)]
     if args.out:
         args.out.write_text("# Env speed and APF success against the number of agents\n\n" + "\n".join(lines) + "\n")
     return rows
+
+
+def training_table(args) -> list[str]:
+    """One MADDPG run of the paper's sizes per flock size: what grows with n, and where it stops fitting."""
+    from benchmarks.train_throughput import measure as train_measure
+    from training.core import buffer as rb
+    from training.core.learner import Learner, LearnerConfig
+
+    lines = [f"Training, one run of the paper's sizes (MADDPG, 1 env, a minibatch of 32 per agent per iteration), "
+             f"{args.train_buffer:,}-transition replay buffer:", "",
+             "| agents | critic input | replay buffer | pretraining update µs | online iteration µs | compile s |",
+             "| ---: | ---: | ---: | ---: | ---: | ---: |"]
+    print("\n".join(lines), flush=True)
+    for n in args.agents:
+        env = mjflock.make(generated(n))
+        cfg = LearnerConfig(learning_starts=32, buffer_size=args.train_buffer)
+        learner = Learner(env, cfg)
+        gib = rb.transition_bytes(learner.example) * cfg.buffer_size / 2**30
+        critic_in = n * (env.obs_size + 2)
+        if gib > args.max_buffer_gib:
+            line = (f"| {n} | {critic_in:,} | {gib:.1f} GiB: over --max-buffer-gib {args.max_buffer_gib:g}, not run | "
+                    "- | - | - |")
+        else:
+            r = train_measure(env, 1, ["maddpg"], 200, 500, 3, cfg)
+            line = (f"| {n} | {critic_in:,} | {gib:.2f} GiB | {r['pretrain_update_us']:.0f} | {r['iteration_us']:.0f} | "
+                    f"{r['compile_s']:.0f} |")
+        print(line, flush=True)
+        lines.append(line)
+    return lines
 
 
 if __name__ == "__main__":
