@@ -362,8 +362,7 @@ class Learner:
     def action_of(u, form: Form):
         """The env's action from actor outputs ``u`` (noise added or not): ``u`` clipped ('polar'), or the
         action of the force ``u`` means ('polar_signed': a signed magnitude and an angle; else a force)."""
-        return pick(form.polar, lambda: jnp.clip(u, -1.0, 1.0),
-                    lambda: action_from_force(pick(form.signed, lambda: signed_polar_force(u), lambda: u)))
+        return pick(form.polar, lambda: jnp.clip(u, -1.0, 1.0), lambda: action_from_force(Learner._force_of_vector(u, form)))
 
     @staticmethod
     def output_of(action, form: Form):
@@ -380,8 +379,12 @@ class Learner:
     @staticmethod
     def force_of(u, form: Form):
         """The force (..., 2) that actor outputs ``u`` mean, in units of the largest force."""
-        return pick(form.polar, lambda: force_vector(jnp.clip(u, -1.0, 1.0)),
-                    lambda: pick(form.signed, lambda: signed_polar_force(u), lambda: u))
+        return pick(form.polar, lambda: force_vector(jnp.clip(u, -1.0, 1.0)), lambda: Learner._force_of_vector(u, form))
+
+    @staticmethod
+    def _force_of_vector(u, form: Form):
+        """The force that outputs of a head other than 'polar' mean: a signed magnitude and an angle's, or ``u``."""
+        return pick(form.signed, lambda: signed_polar_force(u), lambda: u)
 
     def _with_action(self, action, i, a_i):
         """``action`` (M, n, 2) with agent i's replaced by ``a_i`` (M, 2): ``action.at[:, i].set(a_i)`` as a select.
