@@ -116,11 +116,17 @@ def write_tensorboard(run_dir: str | os.PathLike) -> Path:
             old.unlink()
         with SummaryWriter(str(logdir)) as writer:
             for _, row in run_rows:
-                pretrain = row.get("phase") == "pretrain" and _is_number(row.get("pretrain_steps"))
-                step = int(row["pretrain_steps"]) if pretrain else _step(row)
-                for tag, value in _scalars(row):
-                    writer.add_scalar(f"pretrain/{tag}" if pretrain else tag, value, step)
+                for tag, value, step in tensorboard_scalars(row):
+                    writer.add_scalar(tag, value, step)
     return out
+
+
+def tensorboard_scalars(row: dict[str, Any]) -> Iterable[tuple[str, float, int]]:
+    """A metrics row's TensorBoard points, ``(tag, value, step)``, as :func:`write_tensorboard` describes them."""
+    pretrain = row.get("phase") == "pretrain" and _is_number(row.get("pretrain_steps"))
+    step = int(row["pretrain_steps"]) if pretrain else _step(row)
+    for tag, value in _scalars(row):
+        yield (f"pretrain/{tag}" if pretrain else tag), value, step
 
 
 def summary_writer():

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from training.export import _is_number, _scalars, _step, summary_writer, write_tensorboard
+from training.export import summary_writer, tensorboard_scalars, write_tensorboard
 
 
 class LiveTensorBoard:
@@ -31,10 +31,8 @@ class LiveTensorBoard:
             run = (row["algo"], row["seed"])
             if run not in self.writers:
                 self.writers[run] = self.SummaryWriter(str(self.out / f"{run[0]}-seed{run[1]}"))
-            pretrain = row.get("phase") == "pretrain" and _is_number(row.get("pretrain_steps"))
-            step = int(row["pretrain_steps"]) if pretrain else _step(row)
-            for tag, value in _scalars(row):
-                self.writers[run].add_scalar(f"pretrain/{tag}" if pretrain else tag, value, step)
+            for tag, value, step in tensorboard_scalars(row):
+                self.writers[run].add_scalar(tag, value, step)
             touched.add(run)
         for run in touched:
             self.writers[run].flush()
