@@ -54,23 +54,33 @@ def main(argv: list[str] | None = None) -> list[dict]:
     if min(args.agents) < 2 or args.envs < 1 or args.reps < 1 or args.apf_episodes < 1:
         ap.error("--agents must be at least 2 each, and --envs, --reps and --apf-episodes at least 1")
     device = jax.devices()[0]
-    lines = [
+    header = [
         f"Command: `python -m benchmarks.agent_scaling {shlex.join(sys.argv[1:] if argv is None else argv)}`  ",
         f"Date: {datetime.date.today()}; device: {device.device_kind} ({device.platform}), "
         f"{cpu_name()}; jax {jax.__version__}; {args.envs} envs, random actions "
         "in [-1, 1], auto-reset on",
+    ]
+    print("\n".join(header), flush=True)
+    rows, lines = ([], []) if args.training_only else env_table(args)
+    if args.training or args.training_only:
+        lines += ["", *training_table(args)]
+    if args.out:
+        args.out.write_text("# Env speed and APF success against the number of agents\n\n"
+                            + "\n".join(header + lines) + "\n")
+    return rows
+
+
+def env_table(args) -> tuple[list[dict], list[str]]:
+    """Per flock size: env speed with auto-reset, the state's bytes and the APF's success (rows, table lines)."""
+    lines = [
         "",
         "| agents | rays per agent | env steps/s | agent-steps/s | vs 3 agents (agent-steps) | state bytes/env | "
         "APF success | APF length | APF flock distance | seconds |",
         "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
+    print("\n".join(lines), flush=True)
     rows = []
-    if args.training_only:
-        lines = lines[:2]
-        args.training = True
-    else:
-        print("\n".join(lines), flush=True)
-    for n in args.agents if not args.training_only else ():
+    for n in args.agents:
         t0 = time.perf_counter()
         source = generated(n)
         r = measure(source, args.envs, args.reps)
@@ -85,11 +95,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
                 f"{m['length']:.1f} | {m['flock_distance']:.2f} | {row['seconds']:.0f} |")
         print(line, flush=True)
         lines.append(line)
-    if args.training:
-        lines += ["", *training_table(args)]
-    if args.out:
-        args.out.write_text("# Env speed and APF success against the number of agents\n\n" + "\n".join(lines) + "\n")
-    return rows
+    return rows, lines
 
 
 def training_table(args) -> list[str]:
