@@ -3,10 +3,13 @@
     python -m benchmarks.reset_cost                       # 2-core CPU: 512 envs
     python -m benchmarks.reset_cost --envs 32768 --out FILE.md  # one GPU at a large batch
 
-Per arena: ``env.step_batch`` against ``env.step_autoreset_batch`` over the same random actions in [-1, 1], each
-a ``lax.scan`` of 16 steps, timed after a warm-up (median of ``--reps``); and one ``jax.vmap(env.draw)`` over
-``--envs`` keys. "valid draws" is ``mjflock.make``'s check: the share of single layout draws that start without a
-collision (a draw that does not is drawn again).
+Per arena, over the same random actions in [-1, 1], each a ``lax.scan`` of 16 steps timed after a warm-up (median
+of ``--reps``, the three interleaved), from envs whose episodes are of mixed ages (64 steps with auto-reset
+first): ``env.step_batch``; ``env.step_pooled`` (first states made ahead, ``num_envs`` at a time); and
+``env.step_autoreset_batch`` (the ended envs reset from their own keys at every step). "draws/s": one
+``env.draw_batch`` over ``--envs`` keys. "valid draws" is ``mjflock.make``'s check: the share of single layout
+draws that start without a collision (a draw that does not is drawn again); "start": the paper's i.i.d. draw or
+the lattice (``FlockEnv.start_draw``).
 """
 
 from __future__ import annotations
@@ -59,8 +62,8 @@ def arena_list(which: list[str]) -> list[tuple[str, str]]:
     for name in which:
         if name.startswith("agents"):
             rows.append((f"generated, {name[6:]} agents", generated(int(name[6:]))))
-        elif name == "tight":
-            rows.append(("tight start: the paper's arena, start radius 1.0", arenas.build(start_radius=1.0)))
+        elif name == "user":
+            rows.append(("a user's arena: the paper's, obstacles over 12.6", arenas.build(obstacle_area=12.6)))
         else:
             rows.append((name, name))
     return rows
@@ -83,42 +86,43 @@ def timed(calls: list, reps: int) -> list[float]:
 def measure(source: str, num: int, reps: int) -> dict:
     env = mjflock.make(source)
     n = env.num_agents
-    state = env.reset_batch(jax.random.PRNGKey(0), num)
 
     def actions(k):
         return jax.random.uniform(k, (num, n, 2), minval=-1.0, maxval=1.0)
 
-    @jax.jit
-    def plain(state, key):
-        def body(s, k):
-            s, out = env.step_batch(s, actions(k))
-            return s, out.terminated | out.truncated
-        return jax.lax.scan(body, state, jax.random.split(key, STEPS))
+    def scanned(step):
+        @jax.jit
+        def run(state, key):
+            def body(s, k):
+                k_act, k_reset = jax.random.split(k)
+                s, out = step(s, k_reset, actions(k_act))
+                return s, out.terminated | out.truncated
+            return jax.lax.scan(body, state, jax.random.split(key, STEPS))
+        return run
 
-    @jax.jit
-    def autoreset(state, key):
-        def body(s, k):
-            k_act, k_reset = jax.random.split(k)
-            s, out = env.step_autoreset_batch(k_reset, s, actions(k_act))
-            return s, out.terminated | out.truncated
-        return jax.lax.scan(body, state, jax.random.split(key, STEPS))
-
-    draw = jax.jit(jax.vmap(env.draw))
+    plain = scanned(lambda s, k, a: env.step_batch(s, a))
+    pooled = scanned(lambda p, k, a: env.step_pooled(p, a))
+    autoreset = scanned(lambda s, k, a: env.step_autoreset_batch(k, s, a))
+    pool = env.reset_pooled(jax.random.PRNGKey(0), num)
+    for i in range(64 // STEPS):  # episodes of mixed ages: a steady state, not a batch that has just started
+        pool, _ = pooled(pool, jax.random.PRNGKey(100 + i))
     key = jax.random.PRNGKey(1)
     keys = jax.random.split(key, num)
-    t_plain, t_auto, t_draw = timed([(plain, state, key), (autoreset, state, key), (draw, keys)], reps)
-    _, done = autoreset(state, key)
-    return dict(agents=n, valid=env.layout_valid_rate, step=num * STEPS / t_plain, auto=num * STEPS / t_auto,
-                draws=num / t_draw, ended=float(jnp.mean(done)))
+    t_plain, t_pooled, t_auto, t_draw = timed(
+        [(plain, pool.envs, key), (pooled, pool, key), (autoreset, pool.envs, key), (env.draw_batch, keys)], reps)
+    _, done = pooled(pool, key)
+    return dict(agents=n, valid=env.layout_valid_rate, start=env.start_draw, step=num * STEPS / t_plain,
+                pooled=num * STEPS / t_pooled, auto=num * STEPS / t_auto, draws=num / t_draw,
+                ended=float(jnp.mean(done)))
 
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--envs", type=int, default=512)
     ap.add_argument("--reps", type=int, default=15)
-    ap.add_argument("--arenas", nargs="+", default=["flocking", "dense", "corridor", "wide_rays", "swarm6", "tight",
+    ap.add_argument("--arenas", nargs="+", default=["flocking", "dense", "corridor", "wide_rays", "swarm6", "user",
                                                     "agents3", "agents8", "agents16", "agents32", "agents64"],
-                    help="shipped names, 'tight', or agentsN (a generated arena of N agents)")
+                    help="shipped names, 'user', or agentsN (a generated arena of N agents)")
     ap.add_argument("--out", type=Path, help="also write the table here (Markdown)")
     args = ap.parse_args(argv)
     device = jax.devices()[0]
@@ -128,14 +132,16 @@ def main(argv: list[str] | None = None) -> None:
         f"{cpu_name()}; jax {jax.__version__}; {args.envs} envs, scans of {STEPS} "
         "steps, random actions in [-1, 1]",
         "",
-        "| arena | agents | valid draws | step/s | with auto-reset | ratio | ended per env-step | draws/s |",
-        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+        "| arena | agents | valid draws | start | step/s | `step_pooled`/s | ratio | `step_autoreset_batch`/s | ratio "
+        "| ended per env-step | draws/s |",
+        "| --- | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     print("\n".join(lines), flush=True)
     for label, source in arena_list(args.arenas):
         r = measure(source, args.envs, args.reps)
-        line = (f"| {label} | {r['agents']} | {r['valid']:.1%} | {r['step']:.3g} | {r['auto']:.3g} | "
-                f"{r['auto'] / r['step']:.2f} | {r['ended']:.3f} | {r['draws']:.3g} |")
+        line = (f"| {label} | {r['agents']} | {r['valid']:.1%} | {r['start']} | {r['step']:.3g} | {r['pooled']:.3g} | "
+                f"{r['pooled'] / r['step']:.2f} | {r['auto']:.3g} | {r['auto'] / r['step']:.2f} | {r['ended']:.3f} | "
+                f"{r['draws']:.3g} |")
         print(line, flush=True)
         lines.append(line)
     if args.out:

@@ -35,7 +35,19 @@ from mujoco import mjx
 
 from mjflock import rewards, sensors, spaces
 from mjflock.arena import Arena, ArenaError
-from mjflock.layout import Layout, Scene, draw_layout, draw_once, is_valid, target_blockers
+from mjflock.layout import (
+    Layout,
+    Scene,
+    draw_layout,
+    draw_layout_batch,
+    draw_once,
+    first_candidates,
+    iid_start_fits,
+    is_valid,
+    lattice_floor,
+    start_acceptance,
+    target_blockers,
+)
 
 
 def force_vector(action: jax.Array) -> jax.Array:
@@ -155,6 +167,24 @@ class Step:
     info: dict[str, jax.Array]
 
 
+@struct.dataclass
+class Pool:
+    """A batch of envs with the first states of their next episodes made ahead: what
+    :meth:`FlockEnv.step_pooled` steps (make one with :meth:`FlockEnv.reset_pooled`).
+
+    ``fresh`` is a ring of ``2 * num_envs`` first states; an env whose episode ends takes the next one, and
+    ``num_envs`` more are made in one batched call whenever fewer than ``num_envs`` are left, so that no step can
+    run out. Every first state is an independent draw, as with :meth:`FlockEnv.step_autoreset_batch`; only which
+    env gets which differs."""
+
+    envs: State  # (num_envs, ...): the running episodes
+    fresh: State  # (2 * num_envs, ...): first states not taken yet, a ring
+    head: jax.Array  # () int32: the ring's next first state
+    left: jax.Array  # () int32: first states not taken yet, from head on
+    refills: jax.Array  # () int32: batches made so far (the key of the next is fold_in(key, refills))
+    key: jax.Array
+
+
 @dataclasses.dataclass(frozen=True)
 class EnvConsts:
     """Arena numbers the layout draw needs, as constants of the compiled program."""
@@ -166,6 +196,9 @@ class EnvConsts:
     target_margin: float
     obstacle_area: float | None
     obstacle_size_range: tuple[float, float] | None
+    lattice_floor: float  # the start lattice's closest spacing (layout.lattice_floor)
+    first_candidates: int = 128  # the i.i.d. start candidates a batched draw tries first (layout.first_candidates)
+    iid_start: bool = True  # starts are the paper's i.i.d. draw (else the lattice alone: layout.iid_start_fits)
 
 
 def reset_room(num_envs: int) -> int:
@@ -177,7 +210,8 @@ def reset_room(num_envs: int) -> int:
     return min(num_envs, max(4, num_envs // 8))
 
 
-_LAYOUT_RATES: dict[tuple, float] = {}  # FlockEnv._check_layouts: (MJCF sha256, params, samples) -> valid rate
+# FlockEnv._check_layouts: (MJCF sha256, params, samples) -> (valid rate, share of i.i.d. start candidates apart)
+_LAYOUT_RATES: dict[tuple, tuple[float, float]] = {}
 
 
 class FlockEnv:
@@ -232,8 +266,10 @@ class FlockEnv:
                              f32(a.static_square_half), f32(a.static_square_yaw))
         self._target_blockers = target_blockers(self._static, a.map_size, a.target_margin,
                                                 self.default_params.target_clearance)
+        need = 2 * float(np.max(a.agent_radius)) + float(self.default_params.start_separation)
         self._consts = EnvConsts(self._radius, a.map_size, a.start_area, a.start_radius, a.target_margin,
-                                 a.obstacle_area, a.obstacle_size_range)
+                                 a.obstacle_area, a.obstacle_size_range,
+                                 lattice_floor=lattice_floor(a.num_agents, a.start_radius, need))
         others = np.array([[j for j in range(a.num_agents) if j != i] for i in range(a.num_agents)],
                           np.int32).reshape(a.num_agents, a.num_agents - 1)
         self._others = jnp.asarray(others)
@@ -241,10 +277,11 @@ class FlockEnv:
         # The entry points, compiled. Called outside any jit (a user's first steps, a notebook), MJX's step
         # would run op by op: 38 s for the first step and 13 s for the first reset on the 2-core CPU, against
         # 2.6 and 2.9 s compiled. Under an outer jit or vmap they are inlined: the same program as before.
-        for name in ("draw", "reset", "reset_from", "step", "step_autoreset", "step_autoreset_from",
-                     "step_autoreset_to", "step_batch", "step_autoreset_batch"):
+        for name in ("draw", "draw_batch", "reset", "reset_from", "step", "step_autoreset", "step_autoreset_from",
+                     "step_autoreset_to", "step_batch", "step_autoreset_batch", "step_pooled"):
             setattr(self, name, jax.jit(getattr(self, name)))
         self.reset_batch = jax.jit(self.reset_batch, static_argnums=1)  # num_envs sets the shapes
+        self.reset_pooled = jax.jit(self.reset_pooled, static_argnums=1)
 
     # ------------------------------------------------------------------ construction checks
     def _check_motors(self, params: Params):
@@ -256,6 +293,14 @@ class FlockEnv:
                 f"(mass x accel_max / timestep^2 = {need.max():.3g}); widen their ctrlrange or raise their gear."
             )
 
+    def _start_consts(self, accept: float) -> EnvConsts:
+        """The layout constants for an arena whose i.i.d. start candidates are apart with probability ``accept``
+        (nan: an arena of more than 8 agents, whose starts are on the lattice)."""
+        if accept != accept:
+            return dataclasses.replace(self._consts, iid_start=False)
+        return dataclasses.replace(self._consts, first_candidates=first_candidates(accept),
+                                   iid_start=iid_start_fits(accept))
+
     def _check_layouts(self, samples: int = 256):
         params = self.default_params
         # The rate is a function of the MJCF's text and the params alone (fixed key): computed once per
@@ -263,14 +308,21 @@ class FlockEnv:
         memo = (self.arena.sha256, params.key(), samples)
         if memo not in _LAYOUT_RATES:
             keys = jax.random.split(jax.random.PRNGKey(0), samples)
+            accept = float(jax.jit(lambda k: start_acceptance(k, self._consts, params.start_separation))(keys))
+            self._consts = self._start_consts(accept)
 
-            def one(k):
-                return is_valid(draw_once(k, self._arena_scene, self._consts, params, self._target_blockers), self._static,
-                                self._consts,
-                                params)
+            def rate(keys):
+                return jax.vmap(lambda k: is_valid(draw_once(k, self._arena_scene, self._consts, params,
+                                                             self._target_blockers), self._static, self._consts,
+                                                   params))(keys).mean()
 
-            _LAYOUT_RATES[memo] = float(jnp.mean(jax.jit(jax.vmap(one))(keys)))
-        rate = _LAYOUT_RATES[memo]
+            _LAYOUT_RATES[memo] = float(jax.jit(rate)(keys)), accept
+        rate, accept = _LAYOUT_RATES[memo]
+        self._consts = self._start_consts(accept)
+        self.start_draw = "iid" if self._consts.iid_start else "lattice"
+        """How the arena's starts are drawn: ``"iid"``, the paper's draw (i.i.d. uniform candidates in the start
+        disk, the first whose agents are apart), or ``"lattice"`` (a jittered lattice), where more than one start
+        in 100 would find no i.i.d. candidate apart (``mjflock.layout``)."""
         self.layout_valid_rate = rate
         """The share of single layout draws that start without a collision (``samples`` draws, fixed key). A draw
         that does not is drawn again, and a batch of resets waits for its unluckiest env: below about 0.95
@@ -342,6 +394,12 @@ class FlockEnv:
         """
         params = self.default_params if params is None else params
         return draw_layout(key, self._arena_scene, self._static, self._consts, params, self._target_blockers)
+
+    def draw_batch(self, keys: jax.Array, params: Params | None = None) -> Layout:
+        """``jax.vmap(draw)`` over ``keys``, the same layouts: its rare costs (a lattice start, a redraw) are paid
+        only when some layout of the batch needs them, which on the CPU makes it about a fifth cheaper."""
+        params = self.default_params if params is None else params
+        return draw_layout_batch(keys, self._arena_scene, self._static, self._consts, params, self._target_blockers)
 
     def reset(self, key: jax.Array, params: Params | None = None) -> State:
         """Draw a new layout from ``key`` and return the episode's first state."""
@@ -453,9 +511,52 @@ class FlockEnv:
         info = dict(out.info, final_obs=out.obs)
         return new, out.replace(obs=new.obs, info=info)
 
+    def _first_states_of(self, keys: jax.Array, params: Params | None) -> State:
+        """``jax.vmap(reset)(keys)``, the same states, the layouts by :meth:`draw_batch`."""
+        return jax.vmap(self.reset_from, in_axes=(0, None))(self.draw_batch(keys, params), params)
+
+    def _first_states(self, key: jax.Array, num: int, params: Params | None) -> State:
+        return self._first_states_of(jax.random.split(key, num), params)
+
+    def reset_pooled(self, key: jax.Array, num_envs: int, params: Params | None = None) -> Pool:
+        """``num_envs`` first states and a ring of ``2 * num_envs`` more made ahead, for :meth:`step_pooled`."""
+        k_envs, k_pool = jax.random.split(key)
+        fresh = jax.tree.map(lambda a, b: jnp.concatenate([a, b]),
+                             *(self._first_states(jax.random.fold_in(k_pool, j), num_envs, params) for j in (0, 1)))
+        return Pool(envs=self._first_states(k_envs, num_envs, params), fresh=fresh, head=jnp.int32(0),
+                    left=jnp.int32(2 * num_envs), refills=jnp.int32(2), key=k_pool)
+
+    def step_pooled(self, pool: Pool, action: jax.Array, params: Params | None = None) -> tuple[Pool, Step]:
+        """``step_batch``, and the envs whose episode ended start the ring's next first states: an auto-reset that
+        costs a gather per step, and the draw of ``num_envs`` layouts once in every ``1 / f`` steps, where ``f`` is
+        the share of episodes that end per step (about 0.06 on the paper's arena with random actions): on the CPU
+        0.83-0.98 of a plain step's speed on the gallery's arenas (``benchmarks/reset_cost_cpu.md``), where
+        :meth:`step_autoreset_batch` draws every step. ``info["final_obs"]`` keeps the true last observations.
+
+        The refill is a branch of the batch: under a further ``vmap`` (several batches of envs in one program)
+        it runs at every step, with the same result."""
+        num = action.shape[0]
+        size = pool.fresh.t.shape[0]
+        new, out = self.step_batch(pool.envs, action, params)
+        done = out.terminated | out.truncated
+        slot = (pool.head + jnp.cumsum(done) - 1) % size
+        envs = jax.tree.map(lambda f, n: jnp.where(done.reshape((-1,) + (1,) * (n.ndim - 1)), f[slot], n),
+                            pool.fresh, new)
+        ended = done.sum().astype(jnp.int32)
+        pool = pool.replace(envs=envs, head=(pool.head + ended) % size, left=pool.left - ended)
+
+        def refill(pool):
+            made = self._first_states(jax.random.fold_in(pool.key, pool.refills), num, params)
+            at = (pool.head + pool.left + jnp.arange(num)) % size
+            return pool.replace(fresh=jax.tree.map(lambda f, m: f.at[at].set(m), pool.fresh, made),
+                                left=pool.left + num, refills=pool.refills + 1)
+
+        pool = jax.lax.cond(pool.left < num, refill, lambda p: p, pool)
+        return pool, out.replace(obs=envs.obs, info=dict(out.info, final_obs=out.obs))
+
     def reset_batch(self, key: jax.Array, num_envs: int, params: Params | None = None) -> State:
         """``num_envs`` independent first states, stacked along a leading axis."""
-        return jax.vmap(self.reset, in_axes=(0, None))(jax.random.split(key, num_envs), params)
+        return self._first_states(key, num_envs, params)
 
     def step_batch(self, state: State, action: jax.Array, params: Params | None = None) -> tuple[State, Step]:
         """``step`` over a leading env axis; action (num_envs, n, 2)."""
@@ -480,7 +581,7 @@ class FlockEnv:
         def one_round(carry):
             new, todo = carry
             idx = jnp.nonzero(todo, size=room, fill_value=num)[0]
-            fresh = jax.vmap(self.reset, in_axes=(0, None))(keys[jnp.minimum(idx, num - 1)], params)
+            fresh = self._first_states_of(keys[jnp.minimum(idx, num - 1)], params)
             new = jax.tree.map(lambda n, f: n.at[idx].set(f, mode="drop"), new, fresh)
             return new, todo.at[idx].set(False, mode="drop")
 

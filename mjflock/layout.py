@@ -6,14 +6,16 @@ drawn again (``lax.while_loop``). Each part is drawn valid by construction where
 the loop almost never runs (under ``vmap`` every env would wait for the unluckiest one):
 
 - the start: the paper's draw (up to 128 i.i.d. uniform candidates in the start disk, the first whose
-  agents are apart) and, where none is apart or the flock has more than 8 agents, agents on random
-  points of a randomly turned, shifted and jittered triangular lattice, apart by construction;
+  agents are apart) and, where none is apart, agents on random points of a randomly turned, shifted and
+  jittered triangular lattice, apart by construction; the lattice alone where the flock has more than 8
+  agents or the arena's i.i.d. starts would miss in more than one start in 100 (:func:`iid_start_fits`);
 - the target: off the static shapes (several candidates where walls come near the map's edge);
 - each drawn obstacle: the first of 8 candidates clear of the start and the target.
 
 On the paper's arena the layouts are those of the plain redraw for every key whose first draw had an
 i.i.d. start apart (99.96% of keys); ``mjflock.make`` reports the share of valid draws
-(``FlockEnv.layout_valid_rate``), warns below 95% and refuses below 50%.
+(``FlockEnv.layout_valid_rate``), warns below 95% and refuses below 50%. :func:`draw_layout_batch` draws
+a batch's layouts, the same ones, with the rare parts paid only where some layout of the batch needs them.
 """
 
 from __future__ import annotations
@@ -96,24 +98,33 @@ def _lattice_grid(radius, min_spacing):
     return pts[np.linalg.norm(pts, axis=-1) <= m]
 
 
-def lattice_spacing(n, radius, need):
+def lattice_spacing(n, radius, need, floor=0.0):
     """The start lattice's spacing and each agent's jitter, for ``n`` agents ``need`` apart in a disk of ``radius``.
 
     Wider than ``need`` where the disk holds about twice the agents at that spacing, so that the start is not a
     rigid grid; each agent then moves up to half the slack in a random direction, which keeps every pair
-    ``need`` apart. (numpy or jax numbers)"""
+    ``need`` apart. Never below ``floor`` (see :func:`lattice_floor`). (numpy or jax numbers)"""
     need = need * (1 + 1e-3)  # pairs exactly ``need`` apart would fail the check by a rounding
-    spacing = jnp.maximum(need, jnp.minimum(1.5 * need, radius * np.sqrt(np.pi / (np.sqrt(3) * n))))
+    spacing = jnp.maximum(jnp.maximum(need, floor),
+                          jnp.minimum(1.5 * need, radius * np.sqrt(np.pi / (np.sqrt(3) * n))))
     return spacing, (spacing - need) / 2
 
 
-def _lattice_start(key, centre, radius, agent_radius, separation):
+def lattice_floor(n, radius, need):
+    """The lattice spacing for the arena's own ``need`` (its agents' diameter and the default ``start_separation``):
+    the compiled draw holds a lattice of points for this spacing and no closer one (about ``5 n`` points, where
+    one for any separation would need 10-20 times more and a third of a draw's time). A start drawn with a
+    smaller separation keeps this spacing, apart all the more."""
+    return float(lattice_spacing(n, radius, need)[0])
+
+
+def _lattice_start(key, centre, radius, agent_radius, separation, floor):
     """``n`` agents on randomly chosen points of a randomly turned and shifted triangular lattice in the start
     disk, each jittered: apart by construction wherever the disk holds ``n`` points (``mjflock.make`` checks)."""
     n = agent_radius.shape[0]
     need = 2 * jnp.max(agent_radius) + separation
-    spacing, jitter = lattice_spacing(n, radius, need)
-    grid = jnp.asarray(_lattice_grid(radius, 2 * float(np.min(np.asarray(agent_radius)))), jnp.float32)
+    spacing, jitter = lattice_spacing(n, radius, need, floor)
+    grid = jnp.asarray(_lattice_grid(radius, floor), jnp.float32)
     k_turn, k_shift, k_pick, k_dir, k_len = jax.random.split(key, 5)
     turn = jax.random.uniform(k_turn, (), maxval=2 * jnp.pi)
     rot = jnp.array([[jnp.cos(turn), -jnp.sin(turn)], [jnp.sin(turn), jnp.cos(turn)]])
@@ -131,20 +142,105 @@ def _lattice_start(key, centre, radius, agent_radius, separation):
     return centre + pos
 
 
-def _draw_start(key, centre_area, radius, agent_radius, separation):
+def _iid_start(key, consts, separation, candidates=_START_CANDIDATES):
+    """The paper's start draw: the start disk's centre, and the first of ``candidates`` i.i.d. uniform draws in it
+    whose agents are all apart, with whether any is (``None`` for both above ``_IID_MAX_AGENTS`` agents).
+
+    Fewer ``candidates`` draw the first ones of the same numbers (threefry's counter is the flat index), so where
+    one of them is apart the start is the same."""
+    n = consts.agent_radius.shape[0]
+    k_centre, k_r, k_a = jax.random.split(key, 3)
+    centre = jax.random.uniform(k_centre, (2,), minval=-consts.start_area, maxval=consts.start_area)
+    if n > _IID_MAX_AGENTS or not consts.iid_start:  # the lattice alone (see iid_start_fits)
+        return centre, None, None
+    r = consts.start_radius * jnp.sqrt(_uniform(k_r, (candidates, n)))
+    a = _uniform(k_a, (candidates, n), maxval=2 * jnp.pi)
+    pos = centre + jnp.stack([r * jnp.cos(a), r * jnp.sin(a)], axis=-1)  # (C, n, 2)
+    ok = _pairs_apart(pos, consts.agent_radius, separation)
+    return centre, _first_valid(ok, pos), ok.any()
+
+
+def _lattice_of(key, centre, consts, separation):
+    return _lattice_start(jax.random.fold_in(key, 7), centre, consts.start_radius, consts.agent_radius, separation,
+                          consts.lattice_floor)
+
+
+def _draw_start(key, consts, separation):
     """The flock's start: up to ``_START_CANDIDATES`` i.i.d. uniform draws in the start disk, the first whose
     agents are all apart (the paper's draw); where none is, a lattice start (:func:`_lattice_start`)."""
-    n = agent_radius.shape[0]
-    k_centre, k_r, k_a = jax.random.split(key, 3)
-    centre = jax.random.uniform(k_centre, (2,), minval=-centre_area, maxval=centre_area)
-    lattice = _lattice_start(jax.random.fold_in(key, 7), centre, radius, agent_radius, separation)
-    if n > _IID_MAX_AGENTS:  # an i.i.d. start of this many agents is almost never apart: the lattice alone
-        return lattice
-    r = radius * jnp.sqrt(_uniform(k_r, (_START_CANDIDATES, n)))
-    a = _uniform(k_a, (_START_CANDIDATES, n), maxval=2 * jnp.pi)
-    pos = centre + jnp.stack([r * jnp.cos(a), r * jnp.sin(a)], axis=-1)  # (C, n, 2)
-    ok = _pairs_apart(pos, agent_radius, separation)
-    return jnp.where(ok.any(), _first_valid(ok, pos), lattice)
+    centre, iid, ok = _iid_start(key, consts, separation)
+    lattice = _lattice_of(key, centre, consts, separation)
+    return lattice if iid is None else jnp.where(ok, iid, lattice)
+
+
+def iid_start_fits(accept: float) -> bool:
+    """Whether an arena's starts are the paper's i.i.d. draw, where one candidate in ``1 / accept`` is apart: where
+    at most one start in 100 would find none of its ``_START_CANDIDATES`` apart (on the paper's arena one in
+    2,500). Elsewhere every start is drawn on the lattice, rather than a mixture of the two draws whose cost
+    is both (a batch would compute the lattice for some of its starts at every draw)."""
+    return (1.0 - accept) ** _START_CANDIDATES <= 0.01
+
+
+def first_candidates(accept: float) -> int:
+    """How many of a start's i.i.d. candidates every start of a batch tries first (:func:`_draw_start_batch`),
+    where one candidate in ``1 / accept`` is apart: the fewest of 16, 32 and 64 that leave at most a fifth of
+    the starts to try all of them (on the paper's arena 32: one start in 7 tries all), or all of them."""
+    for c in (16, 32, 64):
+        if (1.0 - accept) ** c <= 0.2:
+            return c
+    return _START_CANDIDATES
+
+
+def _draw_start_batch(keys, consts, separation):
+    """:func:`_draw_start` for a batch of keys: the same starts, at a half to two thirds of the cost.
+
+    Each start tries its first ``consts.first_candidates`` i.i.d. candidates; the starts that found none apart,
+    up to a quarter of the batch, try all of them, and if more did, the whole batch does; the lattice (needed by
+    one start in 2,500 on the paper's arena) is computed only where some start of the batch needs it. These are
+    branches of the batch, not of each start: under a further ``vmap`` every branch runs for every start, with
+    the same result."""
+    b = keys.shape[0]
+    one = lambda c: jax.vmap(lambda k: _iid_start(k, consts, separation, c))  # noqa: E731
+    first = min(consts.first_candidates, _START_CANDIDATES)
+    centre, iid, ok = one(first)(keys)
+
+    def lattice():
+        return jax.vmap(_lattice_of, in_axes=(0, 0, None, None))(keys, centre, consts, separation)
+
+    if iid is None:
+        return lattice()
+    if first < _START_CANDIDATES:
+        room = max(1, b // 4)
+
+        def the_rest(iid_ok):
+            idx = jnp.nonzero(~iid_ok[1], size=room, fill_value=b)[0]
+            _, more, more_ok = one(_START_CANDIDATES)(keys[jnp.minimum(idx, b - 1)])
+            return iid_ok[0].at[idx].set(more, mode="drop"), iid_ok[1].at[idx].set(more_ok, mode="drop")
+
+        def all_of_them(_):
+            return one(_START_CANDIDATES)(keys)[1:]
+
+        misses = b - ok.sum()
+        iid, ok = jax.lax.cond(misses == 0, lambda x: x,
+                               lambda x: jax.lax.cond(misses <= room, the_rest, all_of_them, x), (iid, ok))
+    return jax.lax.cond(ok.all(), lambda: iid, lambda: jnp.where(ok[:, None, None], iid, lattice()))
+
+
+def start_acceptance(keys, consts, separation):
+    """The share of i.i.d. start candidates whose agents are apart, over ``keys`` (``nan`` above
+    ``_IID_MAX_AGENTS`` agents, where none is drawn)."""
+    n = consts.agent_radius.shape[0]
+    if n > _IID_MAX_AGENTS:
+        return jnp.float32(jnp.nan)
+
+    def one(k):
+        k_centre, k_r, k_a = jax.random.split(k, 3)
+        r = consts.start_radius * jnp.sqrt(_uniform(k_r, (_START_CANDIDATES, n)))
+        a = _uniform(k_a, (_START_CANDIDATES, n), maxval=2 * jnp.pi)
+        pos = jnp.stack([r * jnp.cos(a), r * jnp.sin(a)], axis=-1)
+        return _pairs_apart(pos, consts.agent_radius, separation).mean()
+
+    return jax.vmap(one)(keys).mean()
 
 
 def _draw_target(key, map_size, margin):
@@ -244,8 +340,20 @@ def draw_once(key, arena_scene: Scene, consts, params, static: Scene | None = No
     """One draw of an episode layout, not yet checked (see :func:`is_valid`); ``static`` (the walls): the target
     avoids them."""
     k_start, k_target, k_obst = jax.random.split(key, 3)
-    start = _draw_start(k_start, consts.start_area, consts.start_radius, consts.agent_radius,
-                        params.start_separation)
+    start = _draw_start(k_start, consts, params.start_separation)
+    return _around_start(k_target, k_obst, start, arena_scene, consts, params, static)
+
+
+def draw_once_batch(keys, arena_scene: Scene, consts, params, static: Scene | None = None) -> Layout:
+    """``jax.vmap(draw_once)`` over ``keys``, the same layouts, the start by :func:`_draw_start_batch`."""
+    ks = jax.vmap(lambda k: jax.random.split(k, 3))(keys)
+    start = _draw_start_batch(ks[:, 0], consts, params.start_separation)
+    return jax.vmap(_around_start, in_axes=(0, 0, 0, None, None, None, None))(
+        ks[:, 1], ks[:, 2], start, arena_scene, consts, params, static)
+
+
+def _around_start(k_target, k_obst, start, arena_scene: Scene, consts, params, static: Scene | None) -> Layout:
+    """A drawn start's layout: the target, then the obstacles kept off both."""
     target = _draw_clear_target(k_target, static, consts.map_size, consts.target_margin, params.target_clearance)
     if consts.obstacle_area is None:
         obstacles = arena_scene
@@ -272,12 +380,30 @@ def draw_layout(key, arena_scene: Scene, static: Scene, consts, params, blockers
     start and target), so on the gallery's arenas a redraw is needed in none of 10,000 draws; the loop remains
     for arenas whose shapes leave the start no room.
     """
+    first = draw_once(jax.random.fold_in(key, 0), arena_scene, consts, params, blockers)
+    return _redraw(key, first, arena_scene, static, consts, params, blockers)
+
+
+def _redraw(key, first: Layout, arena_scene, static, consts, params, blockers) -> Layout:
+    """``first`` (the draw from ``fold_in(key, 0)``) if valid, else the first valid of the draws from
+    ``fold_in(key, 1)``, ``fold_in(key, 2)``, ..."""
 
     def body(carry):
         i, _, _ = carry
         layout = draw_once(jax.random.fold_in(key, i), arena_scene, consts, params, blockers)
         return i + 1, layout, is_valid(layout, static, consts, params)
 
-    first = draw_once(jax.random.fold_in(key, 0), arena_scene, consts, params, blockers)
     _, layout, _ = jax.lax.while_loop(lambda c: ~c[2], body, (jnp.int32(1), first, is_valid(first, static, consts, params)))
     return layout
+
+
+def draw_layout_batch(keys, arena_scene: Scene, static: Scene, consts, params, blockers: Scene | None = None):
+    """``jax.vmap(draw_layout)`` over ``keys`` (the same layouts), with the batch's rare costs paid only when some
+    layout of the batch needs them: the lattice start (see :func:`_draw_start_batch`) and the redraw loop, whose
+    every round under ``vmap`` would otherwise check the whole batch again."""
+    first = draw_once_batch(jax.vmap(jax.random.fold_in, in_axes=(0, None))(keys, 0), arena_scene, consts, params,
+                            blockers)
+    valid = jax.vmap(is_valid, in_axes=(0, None, None, None))(first, static, consts, params)
+    redraw = jax.vmap(_redraw, in_axes=(0, 0, None, None, None, None, None))
+    return jax.lax.cond(valid.all(), lambda: first,
+                        lambda: redraw(keys, first, arena_scene, static, consts, params, blockers))

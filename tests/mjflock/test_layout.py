@@ -59,6 +59,29 @@ def test_the_papers_arena_draws_the_papers_layouts(env):
     # in 10,000) start on the lattice instead of redrawing.
     assert np.all(same[np.asarray(apart)]), np.flatnonzero(~same & np.asarray(apart))[:5]
     assert same.mean() > 0.99
+    # The batched draw (a resets' batch: first 32 candidates each, the rest where none of those is apart) draws
+    # the very same layouts.
+    for a, b in zip(jax.tree.leaves(env.draw_batch(keys)), jax.tree.leaves(ours), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_the_batched_start_is_the_per_key_start_on_every_branch(env):
+    # A start disk (radius 1.3) where one i.i.d. candidate in ~50 is apart, 64 tried first: per batch of 64 about 16
+    # starts miss among those (all 128 tried for them; for the whole batch where more than 16 miss), and some miss
+    # among all 128 and take the lattice.
+    consts = dataclasses.replace(env._consts, start_radius=1.3, first_candidates=64)
+    sep = env.default_params.start_separation
+    keys = jax.random.split(jax.random.PRNGKey(2), 1280).reshape(20, 64, 2)
+    per_key = jax.vmap(jax.vmap(lambda k: layout._draw_start(k, consts, sep)))(keys)
+    batched = jax.vmap(lambda k: layout._draw_start_batch(k, consts, sep))(keys)  # its branches, run as selects
+    np.testing.assert_array_equal(np.asarray(batched), np.asarray(per_key))
+    one = jax.jit(lambda k: layout._draw_start_batch(k, consts, sep))  # and as branches: another program, equal
+    for i in range(len(keys)):  # to a rounding of its sines
+        np.testing.assert_allclose(np.asarray(one(keys[i])), np.asarray(per_key[i]), rtol=0, atol=1e-6)
+    ok = jax.vmap(jax.vmap(lambda k: layout._iid_start(k, consts, sep, 64)[2]))(keys)
+    lattice = ~jax.vmap(jax.vmap(lambda k: layout._iid_start(k, consts, sep)[2]))(keys)
+    misses = np.asarray((~ok).sum(axis=1))
+    assert lattice.any() and (misses > 16).any() and ((misses > 0) & (misses <= 16)).any(), misses
 
 
 def _packed(agents, radius=0.2):
@@ -120,3 +143,29 @@ def test_batched_autoreset_resets_the_ended_envs_in_rounds_with_the_per_env_resu
     np.testing.assert_array_equal(np.asarray(a[2]), np.asarray(b[2]))
     for x, y in zip(a[:2], b[:2], strict=True):  # one program against another: equal to a rounding
         np.testing.assert_allclose(np.asarray(x), np.asarray(y), atol=1e-5)
+
+
+def test_pooled_autoreset_starts_ended_envs_from_first_states_made_ahead_in_order(env):
+    # Episodes of 2 steps in 4 envs: every env ends at every second step, so the ring of 8 is refilled every
+    # second step; the k-th episode to start, anywhere in the batch, starts from the k-th first state made.
+    num, params = 4, dataclasses.replace(env.default_params, max_steps=2)
+    pool = env.reset_pooled(jax.random.PRNGKey(5), num, params)
+    made = jax.jit(lambda j: env._first_states(jax.random.fold_in(pool.key, j), num, params))
+    ahead = [made(j) for j in range(6)]  # the refills, in order
+    row = lambda tree, i: jax.tree.map(lambda x: x[i], tree)  # noqa: E731
+    started = 0
+    action = jnp.full((num, 3, 2), 0.3)
+    for _ in range(6):
+        stepped, ref = env.step_batch(pool.envs, action, params)
+        pool, out = env.step_pooled(pool, action, params)
+        done = np.asarray(ref.terminated | ref.truncated)
+        np.testing.assert_array_equal(np.asarray(out.info["final_obs"]), np.asarray(ref.obs))
+        np.testing.assert_array_equal(np.asarray(out.reward), np.asarray(ref.reward))
+        for i in range(num):
+            want = row(ahead[started // num], started % num) if done[i] else row(stepped, i)
+            started += int(done[i])
+            for a, b in zip(jax.tree.leaves(row(pool.envs, i)), jax.tree.leaves(want), strict=True):
+                np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+        np.testing.assert_array_equal(np.asarray(out.obs), np.asarray(pool.envs.obs))
+        assert int(pool.left) >= num  # a whole batch can always end at the next step
+    assert started == 12 and int(pool.refills) == 2 + 2  # 8 made ahead, then 4 whenever fewer than 4 are left
