@@ -308,7 +308,8 @@ class FlockEnv:
         memo = (self.arena.sha256, params.key(), samples)
         if memo not in _LAYOUT_RATES:
             keys = jax.random.split(jax.random.PRNGKey(0), samples)
-            accept = float(jax.jit(lambda k: start_acceptance(k, self._consts, params.start_separation))(keys))
+            accept = start_acceptance(self.num_agents, self._consts.start_radius, self.arena.agent_radius,
+                                      float(params.start_separation))
             self._consts = self._start_consts(accept)
 
             def rate(keys):

@@ -226,21 +226,20 @@ def _draw_start_batch(keys, consts, separation):
     return jax.lax.cond(ok.all(), lambda: iid, lambda: jnp.where(ok[:, None, None], iid, lattice()))
 
 
-def start_acceptance(keys, consts, separation):
-    """The share of i.i.d. start candidates whose agents are apart, over ``keys`` (``nan`` above
-    ``_IID_MAX_AGENTS`` agents, where none is drawn)."""
-    n = consts.agent_radius.shape[0]
+def start_acceptance(n: int, radius: float, agent_radius, separation: float, samples: int = 32_768) -> float:
+    """The share of i.i.d. start candidates (``n`` agents uniform in a disk of ``radius``) whose agents are all
+    ``separation`` apart: a numpy estimate on ``samples`` candidates of a fixed seed, no program to compile
+    (``nan`` above ``_IID_MAX_AGENTS`` agents, where none is drawn)."""
     if n > _IID_MAX_AGENTS:
-        return jnp.float32(jnp.nan)
-
-    def one(k):
-        k_centre, k_r, k_a = jax.random.split(k, 3)
-        r = consts.start_radius * jnp.sqrt(_uniform(k_r, (_START_CANDIDATES, n)))
-        a = _uniform(k_a, (_START_CANDIDATES, n), maxval=2 * jnp.pi)
-        pos = jnp.stack([r * jnp.cos(a), r * jnp.sin(a)], axis=-1)
-        return _pairs_apart(pos, consts.agent_radius, separation).mean()
-
-    return jax.vmap(one)(keys).mean()
+        return float("nan")
+    rng = np.random.default_rng(0)
+    r = radius * np.sqrt(rng.random((samples, n)))
+    a = rng.random((samples, n)) * 2 * np.pi
+    pos = np.stack([r * np.cos(a), r * np.sin(a)], axis=-1)
+    agent_radius = np.asarray(agent_radius, np.float64)
+    i, j = np.triu_indices(n, 1)
+    need = agent_radius[i] + agent_radius[j] + separation
+    return float(np.all(np.sum((pos[:, i] - pos[:, j]) ** 2, axis=-1) >= need**2, axis=-1).mean())
 
 
 def _draw_target(key, map_size, margin):

@@ -65,6 +65,7 @@ def test_the_papers_arena_draws_the_papers_layouts(env):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
+@pytest.mark.slow  # its rare branches; the default run holds draw_batch to draw on the paper's arena (above)
 def test_the_batched_start_is_the_per_key_start_on_every_branch(env):
     # A start disk (radius 1.3) where one i.i.d. candidate in ~50 is apart, 64 tried first: per batch of 64 about 16
     # starts miss among those (all 128 tried for them; for the whole batch where more than 16 miss), and some miss
