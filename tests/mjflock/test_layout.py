@@ -124,6 +124,7 @@ def test_a_target_is_kept_off_walls_that_cover_the_maps_edge():
     assert env.layout_valid_rate == 1.0
 
 
+@pytest.mark.slow  # step_pooled is the batch path the default run holds (below); this one is 75 s on the CI's CPU
 def test_batched_autoreset_resets_the_ended_envs_in_rounds_with_the_per_env_result(env):
     # Episodes of 3 steps: all 8 envs end together, twice the reset room of 4, so the resets take two rounds.
     num, params = 8, dataclasses.replace(env.default_params, max_steps=3)
