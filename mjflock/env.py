@@ -210,8 +210,7 @@ def reset_room(num_envs: int) -> int:
     return min(num_envs, max(4, num_envs // 8))
 
 
-# FlockEnv._check_layouts: (MJCF sha256, params, samples) -> (valid rate, share of i.i.d. start candidates apart)
-_LAYOUT_RATES: dict[tuple, tuple[float, float]] = {}
+_LAYOUT_RATES: dict[tuple, float] = {}  # FlockEnv._check_layouts: (MJCF sha256, params, samples) -> valid rate
 
 
 class FlockEnv:
@@ -306,20 +305,18 @@ class FlockEnv:
         # The rate is a function of the MJCF's text and the params alone (fixed key): computed once per
         # process, so that making the same env again does not compile the draw again (3 s on a 2-core CPU).
         memo = (self.arena.sha256, params.key(), samples)
+        self._consts = self._start_consts(start_acceptance(self.num_agents, self._consts.start_radius,
+                                                           self.arena.agent_radius, float(params.start_separation)))
         if memo not in _LAYOUT_RATES:
             keys = jax.random.split(jax.random.PRNGKey(0), samples)
-            accept = start_acceptance(self.num_agents, self._consts.start_radius, self.arena.agent_radius,
-                                      float(params.start_separation))
-            self._consts = self._start_consts(accept)
 
             def rate(keys):
                 return jax.vmap(lambda k: is_valid(draw_once(k, self._arena_scene, self._consts, params,
                                                              self._target_blockers), self._static, self._consts,
                                                    params))(keys).mean()
 
-            _LAYOUT_RATES[memo] = float(jax.jit(rate)(keys)), accept
-        rate, accept = _LAYOUT_RATES[memo]
-        self._consts = self._start_consts(accept)
+            _LAYOUT_RATES[memo] = float(jax.jit(rate)(keys))
+        rate = _LAYOUT_RATES[memo]
         self.start_draw = "iid" if self._consts.iid_start else "lattice"
         """How the arena's starts are drawn: ``"iid"``, the paper's draw (i.i.d. uniform candidates in the start
         disk, the first whose agents are apart), or ``"lattice"`` (a jittered lattice), where more than one start

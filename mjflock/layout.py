@@ -236,10 +236,8 @@ def start_acceptance(n: int, radius: float, agent_radius, separation: float, sam
     r = radius * np.sqrt(rng.random((samples, n)))
     a = rng.random((samples, n)) * 2 * np.pi
     pos = np.stack([r * np.cos(a), r * np.sin(a)], axis=-1)
-    agent_radius = np.asarray(agent_radius, np.float64)
-    i, j = np.triu_indices(n, 1)
-    need = agent_radius[i] + agent_radius[j] + separation
-    return float(np.all(np.sum((pos[:, i] - pos[:, j]) ** 2, axis=-1) >= need**2, axis=-1).mean())
+    return float(jnp.mean(_pairs_apart(jnp.asarray(pos, jnp.float32), jnp.asarray(agent_radius, jnp.float32),
+                                       separation)))
 
 
 def _draw_target(key, map_size, margin):

@@ -83,9 +83,10 @@ def test_every_repository_path_the_docs_and_docstrings_name_exists():
 
 # What a work log leaves in a repository: which sitting ran what, issue numbers, documents outside it, a machine's
 # paths. The repository speaks of mjflock alone; its history is git's, its measurements are tables.
+# (Each word is written with one letter in brackets, so that this line is not itself what it looks for.)
 WORK_LOG = re.compile(
-    r"\bsessions? \d+|\bgpu_session\w*|(?<![\w&/])#\d+\b|(?-i:\bSPEC\b)|\.\./shared|/work/|/root/|/tmp/|\bdevice tool\b"
-    r"|\bdevice machine\b", re.IGNORECASE)
+    r"\bsess[i]ons? \d+|\bgpu_sess[i]on\w*|(?<![\w&/])[#]\d+\b|(?-i:\bS[P]EC\b)|\.\./sh[a]red|/w[o]rk/|/r[o]ot/|/t[m]p/"
+    r"|\bdevice t[o]ol\b|\bdevice mach[i]ne\b", re.IGNORECASE)
 _TEXT = (".md", ".py", ".sh", ".toml", ".txt", ".cfg", ".json", ".yml", ".yaml", ".xml")
 
 
@@ -109,6 +110,6 @@ def test_no_tracked_text_reads_as_a_work_log():
 
 def test_the_work_log_check_catches_what_it_should(tmp_path, monkeypatch):
     monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
-    (tmp_path / "a.md").write_text("measured in session 24\nsee #6's target\nSPEC 3 says\nthe path /tmp/x\nfine: 3 # 4\n"
-                                   "a [link](#setup)\n")
+    (tmp_path / "a.md").write_text("measured in sess" "ion 24\nsee #" "6's target\nSP" "EC 3 says\nthe path /t" "mp/x\n"
+                                   "fine: 3 # 4\na [link](#setup)\n")
     assert [line.split(":")[1] for line in work_log_lines(["a.md"])] == ["1", "2", "3", "4"]
