@@ -3,6 +3,7 @@ imports run one way (mjflock <- training.core <- methods and command lines; viz 
 README's test command."""
 
 import ast
+import os
 import re
 import subprocess
 import sys
@@ -38,7 +39,9 @@ def test_the_wheel_carries_the_arenas_and_runs_from_outside_the_checkout(tmp_pat
     assert install.returncode == 0, install.stderr[-2000:]
     outside = tmp_path / "elsewhere"
     outside.mkdir()
-    clean = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "JAX_PLATFORMS": "cpu", "MJFLOCK_COMPILE_CACHE": "off"}
+    # The test run's compile cache (tests/conftest.py): the arenas' layout checks are programs the other tests compiled.
+    clean = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "JAX_PLATFORMS": "cpu",
+             "MJFLOCK_COMPILE_CACHE": os.environ.get("MJFLOCK_COMPILE_CACHE", "off")}
     code = ("import mjflock, pathlib\n"
             "assert 'site-packages' in mjflock.__file__ and pathlib.Path(mjflock.__file__).is_relative_to("
             f"pathlib.Path({str(env_dir)!r})), mjflock.__file__\n"

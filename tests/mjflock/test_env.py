@@ -18,11 +18,15 @@ def batch(env):
     return reset(jax.random.PRNGKey(7))
 
 
-def test_entry_points_are_compiled_and_equal_the_plain_functions(env):
+def test_entry_points_are_compiled(env):
     # Called outside any jit, MJX's step would otherwise run op by op (tens of seconds for a first step).
     for name in ("draw", "reset", "reset_from", "step", "step_autoreset", "step_autoreset_from",
                  "step_autoreset_to", "reset_batch", "step_batch", "step_autoreset_batch"):
         assert hasattr(getattr(env, name), "lower"), f"env.{name} is not jitted"
+
+
+@pytest.mark.slow  # two programs compiled beside the entry points': 50 s on a 2-core CPU, for CI's 15 minutes
+def test_the_compiled_entry_points_equal_the_plain_functions(env):
     s = env.reset(jax.random.PRNGKey(2))
     plain_reset = jax.jit(lambda k: mjflock.FlockEnv.reset(env, k))  # the class's function, not the attribute
     jax.tree.map(np.testing.assert_array_equal, s, plain_reset(jax.random.PRNGKey(2)))
@@ -84,6 +88,8 @@ def test_same_key_same_trajectory_bit_for_bit(env, jit_reset, jit_step):
     assert not np.array_equal(a, c)
 
 
+# A scan of step_autoreset_batch of its own (47 s on a 2-core CPU): the training tests step batches by default.
+@pytest.mark.slow
 def test_observations_finite_and_not_constant(env):
     @jax.jit
     def roll(key):

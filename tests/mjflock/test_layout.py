@@ -147,6 +147,7 @@ def test_batched_autoreset_resets_the_ended_envs_in_rounds_with_the_per_env_resu
         np.testing.assert_allclose(np.asarray(x), np.asarray(y), atol=1e-5)
 
 
+@pytest.mark.slow  # four programs of their own: 84 s on a 2-core CPU; the README's example runs step_pooled by default
 def test_pooled_autoreset_starts_ended_envs_from_first_states_made_ahead_in_order(env):
     # Episodes of 2 steps in 4 envs: every env ends at every second step, so the ring of 8 is refilled every
     # second step; the k-th episode to start, anywhere in the batch, starts from the k-th first state made.

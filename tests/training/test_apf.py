@@ -184,6 +184,7 @@ def test_summarize_means_over_episodes(episodes):
                                                  "length": 40.0, "force": 3.0})
 
 
+@pytest.mark.slow  # a rollout program of its own: 45 s on a 2-core CPU, for CI's 15 minutes
 def test_rollout_pads_the_last_chunk_and_trims_the_padding(env):
     """5 episodes in chunks of 2 (the last one padded) are the 5 episodes of one chunk of 5, in the same order."""
     policy_fn, policy_params = apf.apf_policy(env, apf.preset("standard"))

@@ -129,6 +129,7 @@ def test_ou_noise_follows_its_recursion_and_gaussian_noise_has_no_state(env):
     assert noise_std(Form.of(dataclasses.replace(SMALL, noise_end=0.3)), 500, 1000) == pytest.approx(0.3)
 
 
+@pytest.mark.slow  # an online chunk of its own: 51 s on a 2-core CPU, for CI's 15 minutes
 def test_ou_state_restarts_at_every_episode_start(env):
     """In the online loop an env's noise process is zero again after its episode ends, and moves while it runs."""
     cfg = dataclasses.replace(SMALL, noise="ou", num_envs=4, learning_starts=10**6)  # no updates: only acting
@@ -165,6 +166,7 @@ def test_traced_forms_compute_what_static_ones_do(env):
             np.testing.assert_allclose(x, y, rtol=2e-5, atol=2e-6)
 
 
+@pytest.mark.slow  # two evaluation programs of their own: 71 s on a 2-core CPU; the presets evaluate noise-free
 def test_evaluation_noise_plays_the_training_noise_only_when_asked(env):
     """One traced program plays both forms (as a sweep would), beside the noise-free form compiled as Python
     numbers: two compiles instead of three keep CI's time down."""

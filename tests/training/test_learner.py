@@ -55,7 +55,8 @@ def _same(a, b):
     return all(jnp.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True))
 
 
-@pytest.mark.parametrize("sample_first", [False, True])  # the paper's order and the tuned preset's
+# The paper's order; the tuned preset's behind the marker (CI's 15 minutes).
+@pytest.mark.parametrize("sample_first", [False, pytest.param(True, marks=pytest.mark.slow)])
 def test_sample_first_leaves_the_new_transition_out_of_its_own_update(env, sample_first):
     """Two runs alike but for their env states make different transitions in one iteration.
 

@@ -109,6 +109,7 @@ def test_each_method_has_the_papers_losses(setup, variant, phase):
     assert abs(pg) > 1e-3 and bc > 1e-3 and l2 > 1e-3  # every term is there to be told apart
 
 
+@pytest.mark.slow  # a chunk of several updates compiled on its own: 62 s on a 2-core CPU, for CI's 15 minutes
 def test_more_updates_per_iteration_are_that_many_updates_in_a_row(env):
     """``updates_per_iteration`` 3: one online iteration makes three updates, each on its own minibatch, the same as
     three calls of the update on the iteration's minibatches in turn."""
