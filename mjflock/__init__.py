@@ -13,7 +13,7 @@ import io
 import os
 import re
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 
 def _import_mjx_quietly() -> None:
@@ -81,6 +81,25 @@ def resolve_arena(arena: str | os.PathLike | Arena) -> Arena:
     return load_arena(src)
 
 
-def make(arena: str | os.PathLike | Arena = "flocking", params: Params | None = None) -> FlockEnv:
-    """Build the environment for an arena: ``"flocking"`` (the paper's), another name, or a path."""
+def arena_members(arena) -> list | None:
+    """The members of an arena set as ``make`` reads it (a list or tuple of arenas, or a string of names and paths
+    joined by commas), or None for one arena."""
+    if isinstance(arena, (list, tuple)):
+        return list(arena)
+    if isinstance(arena, str) and "," in arena and not arena.lstrip().startswith("<") and not os.path.exists(arena):
+        return [part.strip() for part in arena.split(",")]
+    return None
+
+
+def make(arena: str | os.PathLike | Arena | Sequence = "flocking", params: Params | None = None) -> FlockEnv:
+    """Build the environment for an arena: ``"flocking"`` (the paper's), another name, or a path; or for a set of
+    arenas whose episodes each play one of them (a list, or names and paths joined by commas:
+    :class:`mjflock.arena_set.ArenaSetEnv`)."""
+    members = arena_members(arena)
+    if members is not None:
+        from mjflock.arena_set import ArenaSetEnv
+
+        if any(not str(m) for m in members):
+            raise ArenaError(f"make: an empty name in the arena set {arena!r}; join names and paths by single commas.")
+        return ArenaSetEnv([resolve_arena(m) for m in members], params)
     return FlockEnv(resolve_arena(arena), params)

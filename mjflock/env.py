@@ -355,6 +355,10 @@ class FlockEnv:
         """All shapes of an episode: its randomised obstacles followed by the static walls."""
         return layout.obstacles.concat(self._static)
 
+    def map_size_of(self, layout: Layout):
+        """The size of the map an episode plays on: the arena's (an arena set's layouts carry their own)."""
+        return self.arena.map_size
+
     def _observe(self, pos, vel, readings, target):
         rel_target = target - pos
         rel_others = (pos[self._others] - pos[:, None, :]).reshape(self.num_agents, -1)
@@ -363,13 +367,15 @@ class FlockEnv:
     def _readings(self, pos, heading, scene):
         return sensors.rangefinders(pos, heading, scene, self._ray_angle, self._ray_offset, self.arena.ray_range)
 
-    def collisions(self, pos, scene) -> jax.Array:
-        """Per agent: touching a shape, another agent, or the map's edge. (n,) bool."""
+    def collisions(self, pos, scene, map_size=None) -> jax.Array:
+        """Per agent: touching a shape, another agent, or the edge of the map (the arena's unless ``map_size``).
+        (n,) bool."""
         n = self.num_agents
         hit_shape = sensors.clearance(pos, scene) < self._radius
         gap = sensors.length(pos[:, None] - pos[None])
         hit_agent = jnp.any((gap < self._radius[:, None] + self._radius[None]) & ~jnp.eye(n, dtype=bool), axis=1)
-        outside = jnp.maximum(jnp.abs(pos[:, 0]), jnp.abs(pos[:, 1])) + self._radius > self.arena.map_size / 2
+        half = (self.arena.map_size if map_size is None else map_size) / 2
+        outside = jnp.maximum(jnp.abs(pos[:, 0]), jnp.abs(pos[:, 1])) + self._radius > half
         return hit_shape | hit_agent | outside
 
     # ------------------------------------------------------------------ API
@@ -456,9 +462,10 @@ class FlockEnv:
             rewards.time(self.num_agents),
             rewards.stab(force),
         ])
-        weights = params.weights() / self.arena.map_size
+        map_size = self.map_size_of(state.layout)
+        weights = params.weights() / map_size
         reward = weights @ terms
-        collided = self.collisions(pos, scene)
+        collided = self.collisions(pos, scene, map_size)
         collision = jnp.any(collided)
         success = jnp.all(d_target < params.d_arrive) & ~collision
         terminated = success | collision

@@ -152,7 +152,11 @@ def record_episodes(prog: Program, ts) -> None:
         return
     actor0, form0 = jax.tree.map(lambda x: x[0], (ts.nets.actor, ts.form))
     policy = prog.learner.policy_fn(actor0, form0 if prog.learner.traced_form else prog.learner.form)
-    record_policy(prog.env, policy, prog.eval_key(), n, prog.run_dir / "episodes.rrd", prog.learner.params)
+    env = prog.env
+    if hasattr(env, "members"):  # an arena set: its shapes differ per episode; the file shows its first arena's
+        env = env.members[0]
+        print(f"episodes.rrd: {n} episodes on {env.arena.name}, the set's first arena", file=sys.stderr)
+    record_policy(env, policy, prog.eval_key(), n, prog.run_dir / "episodes.rrd", prog.learner.params)
 
 
 def plot_curves(run_dir: Path) -> None:

@@ -346,6 +346,9 @@ def record_rollout(env: FlockEnv, traj: Trajectory, path: str | os.PathLike, par
     None); ``trail`` keeps only each agent's last ``trail`` steps in its trail (the whole episode if None).
     """
     params = env.default_params if params is None else params
+    if hasattr(env, "members"):
+        raise ValueError(f"record_rollout: {env.arena.name} is a set of arenas, whose shapes differ per episode; "
+                         "record episodes of one member arena: env.members[i].")
     if not isinstance(traj, Trajectory):
         raise TypeError(f"record_rollout: traj must be a viz.record.Trajectory, not {type(traj).__name__}; build one "
                         "with Trajectory.from_rollout or Trajectory.from_transitions.")

@@ -659,3 +659,27 @@ def test_a_run_trained_on_other_task_numbers_is_loaded_and_scored_with_them(unin
     with pytest.raises(RuntimeError, match="enough"):
         evaluate.evaluate_folder(copy, "dense", episodes=2, progress=False)
     assert made[0].max_steps == 7
+
+
+@pytest.mark.slow  # a training program of its own (a set's env): about two minutes on a 2-core CPU
+def test_a_run_trains_on_a_set_of_arenas_resumes_and_is_scored_on_a_held_out_one(tmp_path):
+    from mjflock import arenas
+    from training import evaluate
+    from training.cli import parse
+
+    other = tmp_path / "open.xml"
+    other.write_text(arenas.build(walls=False, map_size=30.0, round_obstacles=2, square_obstacles=7))
+    run_dir = tmp_path / "run"
+    flags = ["--preset", "smoke", "--variants", "maddpg", "pwd", "--arena", f"flocking,{other}",
+             "--protocol.demo-path", str(tmp_path / "demos.npz"), "--run-dir", str(run_dir)]
+    prog = make_program(parse(("maddpg", "pwd"), flags))
+    assert prog.env.arena.name == "flocking+open"
+    train(prog.with_changes(stop_after_episodes=12))
+    resumed = parse(("maddpg", "pwd"), ["--resume", "--run-dir", str(run_dir)])
+    assert resumed.arena == f"flocking,{other}"  # the set comes back from config.json
+    results = train(make_program(resumed))
+    assert {e["algo"] for e in results["entries"] if e["point"] == "final"} == {"maddpg", "pwd"}
+    record = json.loads((run_dir / "config.json").read_text())
+    assert record["arena_sha256"] == prog.env.arena.sha256
+    scored = evaluate.evaluate_folder(run_dir, "dense", episodes=4, progress=False)
+    assert scored["trained_on"] == prog.env.arena.path and {m["algo"] for m in scored["methods"]} == {"maddpg", "pwd"}

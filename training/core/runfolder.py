@@ -201,7 +201,8 @@ def run_arena(run_dir: Path, record: dict) -> str:
     import mjflock  # here: the readers of rows and summaries need no simulator
 
     given = str(record.get("arena", "flocking"))
-    if given in mjflock.registered() or Path(given).is_file():
+    known = lambda a: a in mjflock.registered() or Path(a).is_file()  # noqa: E731
+    if all(known(a) for a in (mjflock.arena_members(given) or [given])):
         return given
     recorded = record.get("arena_path")
     if recorded and Path(recorded).is_file():
