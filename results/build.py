@@ -73,6 +73,7 @@ TITLES = {
     "gpu_fewer": "Paper's protocol, our choices, fewer demonstrations",
     "gpu_paper": "The paper's method (preset paper)", "gpu_screening": "Screening: each of our choices the paper's way",
     "gpu_screening_paper": "Screening: the paper's preset with one choice of ours",
+    "gpu_paper_force_critic": "The paper's method with critics on forces (preset paper_force_critic), to 100,000",
     "paper_early": "Paper's protocol, our choices: the first 10,000 episodes",
 }
 """Figure titles by what a program holds; programs not named here are titled by their folder."""
