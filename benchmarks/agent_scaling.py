@@ -10,6 +10,13 @@ and map grown with it. Per size: env steps/s of ``env.step_autoreset_batch`` wit
 the bytes of one env's state, and the success, length and flock distance of ``training.apf`` (standard setting) on
 ``--apf-episodes`` fresh episodes.
 
+``--learning``: trained success per flock size (``--learn-agents``, default 3, 6 and 12): MADDPG and PwD-MARL
+(``--variants``), ``--seeds`` seeds each, in one program per size (``training.compare``, preset cpu, with
+``--learn-episodes`` episodes and ``--learn-pretrain`` pretraining updates; demonstrations of the APF, made for
+each arena); its run folders under ``--runs`` are resumed, or only read if finished. Per method and size: the
+final evaluation's success (mean over seeds, 95% bootstrap interval), the program's seconds, the replay
+buffers' and the whole training state's bytes (every run's), and the critic's input.
+
 ``--training``: a second table, one run of the paper's sizes (1 env, one minibatch-32 update per agent per
 iteration, MADDPG; ``benchmarks/train_throughput.py``'s measure) per flock size: the centralised critic's input,
 the replay buffer's bytes at ``--train-buffer`` transitions, the latency of a pretraining update and of an online
@@ -20,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import json
 import shlex
 import sys
 import time
@@ -49,6 +57,14 @@ def main(argv: list[str] | None = None) -> list[dict]:
     ap.add_argument("--training-only", action="store_true", help="the training table alone")
     ap.add_argument("--train-buffer", type=int, default=300_000, help="replay capacity of the timed runs (the paper's)")
     ap.add_argument("--max-buffer-gib", type=float, default=4.0)
+    ap.add_argument("--learning", action="store_true", help="also train at --learn-agents and report success")
+    ap.add_argument("--learning-only", action="store_true", help="the learning table alone")
+    ap.add_argument("--learn-agents", type=int, nargs="+", default=[3, 6, 12])
+    ap.add_argument("--variants", nargs="+", default=["maddpg", "pwd"])
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--learn-episodes", type=int, default=3_000)
+    ap.add_argument("--learn-pretrain", type=int, default=5_000)
+    ap.add_argument("--runs", type=Path, default=Path("runs/agent_scaling"))
     ap.add_argument("--out", type=Path, help="also write the table here (Markdown)")
     args = ap.parse_args(argv)
     if min(args.agents) < 2 or args.envs < 1 or args.reps < 1 or args.apf_episodes < 1:
@@ -61,9 +77,12 @@ def main(argv: list[str] | None = None) -> list[dict]:
         "in [-1, 1], auto-reset on",
     ]
     print("\n".join(header), flush=True)
-    rows, lines = ([], []) if args.training_only else env_table(args)
+    only = args.training_only or args.learning_only
+    rows, lines = ([], []) if only else env_table(args)
     if args.training or args.training_only:
         lines += ["", *training_table(args)]
+    if args.learning or args.learning_only:
+        lines += ["", *learning_table(args)]
     if args.out:
         args.out.write_text("# Env speed and APF success against the number of agents\n\n"
                             + "\n".join(header + lines) + "\n")
@@ -125,6 +144,54 @@ def training_table(args) -> list[str]:
         print(line, flush=True)
         lines.append(line)
     return lines
+
+
+def learning_table(args) -> list[str]:
+    """Per flock size one training program (every variant and seed): trained success, time and memory."""
+    from training.cli import parse, program, train
+    from training.core import buffer as rb
+    from training.core.stats import summary_cell
+
+    lines = [f"Learning: {', '.join(args.variants)}, {args.seeds} seeds each in one program per flock size (preset cpu, "
+             f"{args.learn_episodes:,} episodes, {args.learn_pretrain:,} pretraining updates); success of the final "
+             "evaluation, mean over seeds [95% bootstrap interval]; seconds of the program's commands (compiles and "
+             "evaluations included, the demonstrations made before it not); bytes of every run's replay buffer and "
+             "of the whole training state.",
+             "", "| agents | critic input | " + " | ".join(f"{v} success" for v in args.variants)
+             + " | seconds | replay buffers | training state |", "| ---: | ---: |" + " ---: |" * (len(args.variants) + 3)]
+    print("\n".join(lines), flush=True)
+    args.runs.mkdir(parents=True, exist_ok=True)
+    for n in args.learn_agents:
+        arena = args.runs / f"agents{n}.xml"
+        if not arena.exists():
+            arena.write_text(generated(n))
+        run_dir = args.runs / f"agents{n}"
+        flags = (["--resume"] if (run_dir / "config.json").exists() else
+                 ["--preset", "cpu", "--variants", *args.variants, "--num-seeds", str(args.seeds), "--arena", str(arena),
+                  "--protocol.episodes", str(args.learn_episodes), "--protocol.eval-points", str(args.learn_episodes),
+                  "--protocol.pretrain-steps", str(args.learn_pretrain), "--protocol.record-episodes", "0",
+                  "--protocol.demo-path", str(args.runs / f"demos-agents{n}.npz")])
+        prog = program(parse(tuple(args.variants), flags + ["--run-dir", str(run_dir)]))
+        if not (run_dir / "results.md").exists():
+            train(prog)
+        seconds = _seconds(run_dir)
+        table = json.loads((run_dir / "eval.json").read_text())["table"]
+        final = {t["algo"]: t for t in table if t["point"] == "final"}
+        state = jax.eval_shape(prog.initial_state)
+        state_bytes = sum(int(np.prod(x.shape)) * x.dtype.itemsize for x in jax.tree.leaves(state))
+        buffers = rb.transition_bytes(prog.learner.example) * prog.cfg.learner.buffer_size * len(prog.runs)
+        line = (f"| {n} | {n * (prog.env.obs_size + 2):,} | "
+                + " | ".join(summary_cell(final[v]["success_rate"]) for v in args.variants)
+                + f" | {seconds:.0f} | {buffers / 2**30:.2f} GiB | {state_bytes / 2**30:.2f} GiB |")
+        print(line, flush=True)
+        lines.append(line)
+    return lines
+
+
+def _seconds(run_dir: Path) -> float:
+    """The seconds of every command of the run (its train rows' ``run_s``; demonstrations made before excluded)."""
+    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    return max(r.get("run_s", 0.0) for r in rows)
 
 
 if __name__ == "__main__":
