@@ -79,11 +79,14 @@ def main(argv: list[str] | None = None) -> list[dict]:
                       "--arena", resolve(spec, files), "--protocol.episodes", str(args.episodes_train),
                       "--protocol.eval-points", str(args.episodes_train), "--protocol.record-episodes", "0"])
             start = time.perf_counter()
-            train(program(parse((args.variant,), flags + ["--run-dir", str(run_dir)])))
+            out = train(program(parse((args.variant,), flags + ["--run-dir", str(run_dir)])))
+            if out.get("stopped"):  # a signal: the run is checkpointed, and the same command resumes it
+                raise SystemExit(f"{spec}: stopped before the end; run the same command again to resume it.")
             print(f"{spec}: trained in {time.perf_counter() - start:.0f} s", file=sys.stderr)
+        seconds = run_seconds(run_dir)
         for test in args.test:
             scored = evaluate_folder(run_dir, resolve(test, files), args.episodes, progress=False)
-            results.append({"train": spec, "test": test, "seen": test in spec.split(","),
+            results.append({"train": spec, "test": test, "seen": test in spec.split(","), "train_seconds": seconds,
                             "success": scored["methods"][0]["success_rate"]})
     table = report(args, results, argv)
     print(table)
@@ -93,6 +96,12 @@ def main(argv: list[str] | None = None) -> list[dict]:
     return results
 
 
+def run_seconds(run_dir: Path) -> float:
+    """The seconds of every command of a run (its train rows' ``run_s``: compiles and evaluations included)."""
+    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    return max(r.get("run_s", 0.0) for r in rows)
+
+
 def report(args, results: list[dict], argv) -> str:
     device = jax.devices()[0]
     lines = [
@@ -100,14 +109,15 @@ def report(args, results: list[dict], argv) -> str:
         f"Date: {datetime.date.today()}; device: {device.device_kind} ({device.platform}), {cpu_name()}; "
         f"jax {jax.__version__}; {args.variant}, preset cpu, {args.episodes_train:,} training episodes, "
         f"{args.seeds} seeds; {args.episodes:,} evaluation episodes per run and arena.",
-        "", "Success rate, mean over seeds [95% bootstrap interval]; * an arena the training never played.", "",
-        f"| trained on | {' | '.join(args.test)} |", "| --- |" + " ---: |" * len(args.test)]
+        "", "Success rate, mean over seeds [95% bootstrap interval]; * an arena the training never played; the "
+        "training's seconds (every seed in one program, compiles and its own evaluations included).", "",
+        f"| trained on | {' | '.join(args.test)} | training s |", "| --- |" + " ---: |" * (len(args.test) + 1)]
     for spec in args.train:
         cells = []
         for test in args.test:
             r = next(r for r in results if r["train"] == spec and r["test"] == test)
             cells.append(summary_cell(r["success"]) + ("" if r["seen"] else " *"))
-        lines.append(f"| {spec.replace(',', ' + ')} | {' | '.join(cells)} |")
+        lines.append(f"| {spec.replace(',', ' + ')} | {' | '.join(cells)} | {r['train_seconds']:.0f} |")
     return "\n".join(lines)
 
 
