@@ -70,22 +70,22 @@ def main(argv: list[str] | None = None) -> list[dict]:
     if min(args.agents) < 2 or args.envs < 1 or args.reps < 1 or args.apf_episodes < 1:
         ap.error("--agents must be at least 2 each, and --envs, --reps and --apf-episodes at least 1")
     device = jax.devices()[0]
+    only = args.training_only or args.learning_only
     header = [
         f"Command: `python -m benchmarks.agent_scaling {shlex.join(sys.argv[1:] if argv is None else argv)}`  ",
         f"Date: {datetime.date.today()}; device: {device.device_kind} ({device.platform}), "
-        f"{cpu_name()}; jax {jax.__version__}; {args.envs} envs, random actions "
-        "in [-1, 1], auto-reset on",
+        f"{cpu_name()}; jax {jax.__version__}" + ("" if only else f"; {args.envs} envs, random actions "
+                                                 "in [-1, 1], auto-reset on"),
     ]
     print("\n".join(header), flush=True)
-    only = args.training_only or args.learning_only
     rows, lines = ([], []) if only else env_table(args)
     if args.training or args.training_only:
         lines += ["", *training_table(args)]
     if args.learning or args.learning_only:
         lines += ["", *learning_table(args)]
     if args.out:
-        args.out.write_text("# Env speed and APF success against the number of agents\n\n"
-                            + "\n".join(header + lines) + "\n")
+        title = "Training against the number of agents" if only else "Env speed and APF success against the number of agents"
+        args.out.write_text(f"# {title}\n\n" + "\n".join(header + lines) + "\n")
     return rows
 
 
