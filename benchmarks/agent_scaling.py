@@ -41,10 +41,14 @@ from benchmarks.reset_cost import cpu_name, generated, measure
 from training import apf
 
 
+def tree_bytes(shapes) -> int:
+    """Bytes of every leaf of a pytree of arrays or shapes (``jax.eval_shape``'s result)."""
+    return int(sum(np.prod(x.shape) * x.dtype.itemsize for x in jax.tree.leaves(shapes)))
+
+
 def state_bytes(env: mjflock.FlockEnv) -> int:
     """Bytes of one env's state (every leaf of ``env.reset``'s result)."""
-    shapes = jax.eval_shape(env.reset, jax.random.PRNGKey(0))
-    return int(sum(np.prod(x.shape) * x.dtype.itemsize for x in jax.tree.leaves(shapes)))
+    return tree_bytes(jax.eval_shape(env.reset, jax.random.PRNGKey(0)))
 
 
 def main(argv: list[str] | None = None) -> list[dict]:
@@ -150,6 +154,7 @@ def learning_table(args) -> list[str]:
     """Per flock size one training program (every variant and seed): trained success, time and memory."""
     from training.cli import parse, program, train
     from training.core import buffer as rb
+    from training.core.runfolder import run_seconds
     from training.core.stats import summary_cell
 
     lines = [f"Learning: {', '.join(args.variants)}, {args.seeds} seeds each in one program per flock size (preset cpu, "
@@ -174,24 +179,17 @@ def learning_table(args) -> list[str]:
         prog = program(parse(tuple(args.variants), flags + ["--run-dir", str(run_dir)]))
         if not (run_dir / "results.md").exists():
             train(prog)
-        seconds = _seconds(run_dir)
+        seconds = run_seconds(run_dir)  # the demonstrations made before the run are not in it
         table = json.loads((run_dir / "eval.json").read_text())["table"]
         final = {t["algo"]: t for t in table if t["point"] == "final"}
-        state = jax.eval_shape(prog.initial_state)
-        state_bytes = sum(int(np.prod(x.shape)) * x.dtype.itemsize for x in jax.tree.leaves(state))
+        training_bytes = tree_bytes(jax.eval_shape(prog.initial_state))
         buffers = rb.transition_bytes(prog.learner.example) * prog.cfg.learner.buffer_size * len(prog.runs)
         line = (f"| {n} | {n * (prog.env.obs_size + 2):,} | "
                 + " | ".join(summary_cell(final[v]["success_rate"]) for v in args.variants)
-                + f" | {seconds:.0f} | {buffers / 2**30:.2f} GiB | {state_bytes / 2**30:.2f} GiB |")
+                + f" | {seconds:.0f} | {buffers / 2**30:.2f} GiB | {training_bytes / 2**30:.2f} GiB |")
         print(line, flush=True)
         lines.append(line)
     return lines
-
-
-def _seconds(run_dir: Path) -> float:
-    """The seconds of every command of the run (its train rows' ``run_s``; demonstrations made before excluded)."""
-    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
-    return max(r.get("run_s", 0.0) for r in rows)
 
 
 if __name__ == "__main__":

@@ -27,6 +27,7 @@ import jax
 from benchmarks.reset_cost import cpu_name
 from mjflock import arenas
 from training.cli import parse, program, train
+from training.core.runfolder import run_seconds
 from training.core.stats import summary_cell
 from training.evaluate import evaluate_folder
 
@@ -94,12 +95,6 @@ def main(argv: list[str] | None = None) -> list[dict]:
         args.out.write_text(table + "\n")
         (args.out.with_suffix(".json")).write_text(json.dumps(results, indent=2) + "\n")
     return results
-
-
-def run_seconds(run_dir: Path) -> float:
-    """The seconds of every command of a run (its train rows' ``run_s``: compiles and evaluations included)."""
-    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
-    return max(r.get("run_s", 0.0) for r in rows)
 
 
 def report(args, results: list[dict], argv) -> str:

@@ -80,3 +80,16 @@ def test_demonstrations_that_are_not_finite_are_refused(env, tmp_path):
     np.savez(broken, **arrays)
     with pytest.raises(DemoError, match="has values in 'reward' that are not finite .*corrupt; make it with"):
         load_demos(broken, env)
+
+
+def test_run_seconds_is_the_largest_run_s_of_the_rows_plain_or_packed(tmp_path):
+    rows = [{"kind": "eval", "episodes": 0}, {"kind": "train", "run_s": 12.5}, {"kind": "train", "run_s": 40.0},
+            {"kind": "eval", "episodes": 9}]
+    runfolder.append_rows(tmp_path, rows[:1])
+    assert runfolder.run_seconds(tmp_path) == 0.0  # no train row yet
+    runfolder.append_rows(tmp_path, rows[1:])
+    assert runfolder.run_seconds(tmp_path) == 40.0
+    packed = tmp_path / "raw"
+    packed.mkdir()
+    runfolder.write_metrics_gz(packed, (tmp_path / "metrics.jsonl").read_text())
+    assert runfolder.run_seconds(packed) == 40.0

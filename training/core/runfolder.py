@@ -119,6 +119,12 @@ def read_rows(run_dir: str | os.PathLike) -> list[tuple[int, dict[str, Any]]]:
     return rows
 
 
+def run_seconds(run_dir: str | os.PathLike) -> float:
+    """The seconds of every command of the folder's run so far: its rows' largest ``run_s`` (compiles and
+    evaluations included; 0 before its first train row)."""
+    return max((row.get("run_s", 0.0) for _, row in read_rows(run_dir)), default=0.0)
+
+
 def append_rows(run_dir: str | os.PathLike, rows: list[dict]) -> None:
     """Append rows to ``run_dir/metrics.jsonl``, one JSON object per line (the one writer of rows)."""
     with open(Path(run_dir) / METRICS, "a") as f:
