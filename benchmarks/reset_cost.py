@@ -18,7 +18,9 @@ import argparse
 import datetime
 import os
 import platform
+import shlex
 import statistics
+import sys
 import time
 from pathlib import Path
 
@@ -127,7 +129,7 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     device = jax.devices()[0]
     lines = [
-        f"Command: `python -m benchmarks.reset_cost --envs {args.envs}`  ",
+        f"Command: `python -m benchmarks.reset_cost {shlex.join(sys.argv[1:] if argv is None else argv)}`  ",
         f"Date: {datetime.date.today()}; device: {device.device_kind} ({device.platform}), "
         f"{cpu_name()}; jax {jax.__version__}; {args.envs} envs, scans of {STEPS} "
         "steps, random actions in [-1, 1]",

@@ -1,0 +1,55 @@
+"""The headroom benchmark's reading of a program's rows: what it scores, what it leaves out, when it resumes."""
+
+import json
+from types import SimpleNamespace
+
+from benchmarks import headroom
+
+
+def _write(folder, rows):
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+
+
+def _train(algo, seed, episodes, success, phase="online"):
+    return {"kind": "train", "algo": algo, "seed": seed, "episodes": episodes, "charts/success_rate": success,
+            "phase": phase, "run_s": float(episodes)}
+
+
+def _eval(algo, seed, point, success):
+    return {"kind": "eval", "algo": algo, "seed": seed, "point": point, "eval/success_rate": success}
+
+
+def test_scores_weigh_exploring_success_by_episodes_up_to_the_stop_point(tmp_path):
+    rows = [_train("pwd", 0, 0, 0.9, phase="pretrain"), _eval("pwd", 0, "pretrain", 0.3),
+            _train("pwd", 0, 10, 0.0), _train("pwd", 0, 40, 0.5),  # 10 episodes at 0, 30 at 0.5
+            _train("pwd", 0, 60, 1.0),  # only 10 of these 20 lie before the stop point (50)
+            _eval("pwd", 0, "episodes_50", 0.7),
+            _train("maddpg", 0, 30, 0.2)]  # not at the stop point yet: left out
+    _write(tmp_path, rows)
+    got = headroom.scores(tmp_path, 50)
+    assert set(got) == {"pwd"}
+    run = got["pwd"][0]
+    assert run["episodes"] == 50
+    assert abs(run["exploring"] - (0 * 10 + 0.5 * 30 + 1.0 * 10) / 50) < 1e-12
+    assert (run["pretrain"], run["episodes_50"]) == (0.3, 0.7)
+    assert not headroom.finished(tmp_path, ["maddpg", "pwd"], 1, 50)  # no config.json, and maddpg short
+
+
+def test_separation_marks_only_an_interval_clear_of_zero():
+    cell, clear = headroom.separation([0.40, 0.42, 0.41], [0.50, 0.52, 0.51])
+    assert clear and cell.startswith("+0.100") and cell.endswith("*")
+    cell, clear = headroom.separation([0.40, 0.60, 0.50], [0.45, 0.55, 0.50])
+    assert not clear and not cell.endswith("*")
+    assert headroom.separation([0.5, 0.5], [0.3, 0.3])[1]  # a clear loss separates too
+
+
+def test_a_program_with_a_config_is_resumed_not_restarted(tmp_path):
+    args = SimpleNamespace(episodes=20_000, budget_seconds=300, preset="paper_force_critic",
+                           variants=["maddpg", "pwd"], seeds=5, eval_episodes=2500, extra=[])
+    new = headroom.command(args, "dense", tmp_path)
+    assert "--resume" not in new and new[new.index("--arena") + 1] == "dense"
+    assert new[new.index("--protocol.eval-points") + 1:][:3] == ["20000", "100000", "200000"]
+    (tmp_path / "config.json").write_text("{}")
+    again = headroom.command(args, "dense", tmp_path)
+    assert "--resume" in again and "--arena" not in again and "--stop-after-episodes" in again
