@@ -1,6 +1,6 @@
 """Which arenas rank methods: MADDPG against PwD-MARL on every gallery arena, the same schedule for both.
 
-    python -m benchmarks.headroom --parallel 5 --out benchmarks/headroom_gpu.md     # one GPU, about 8 min
+    python -m benchmarks.headroom --parallel 5 --out FILE.md     # one GPU: five programs of 10 runs at once
 
 A benchmark on which every method ends at the same number cannot rank methods. For each arena of ``--arenas``
 (default: the shipped gallery) one ``training.compare`` program trains ``--variants`` at ``--seeds`` seeds under

@@ -15,6 +15,7 @@ import jax
 import tyro
 
 from mjflock import compile_cache
+from mjflock.arena_set import ArenaSetEnv
 from training.core import processes
 from training.core.config import PRESETS, RunConfig, config_from_json
 from training.core.loop import Program
@@ -153,7 +154,7 @@ def record_episodes(prog: Program, ts) -> None:
     actor0, form0 = jax.tree.map(lambda x: x[0], (ts.nets.actor, ts.form))
     policy = prog.learner.policy_fn(actor0, form0 if prog.learner.traced_form else prog.learner.form)
     env = prog.env
-    if hasattr(env, "members"):  # an arena set: its shapes differ per episode; the file shows its first arena's
+    if isinstance(env, ArenaSetEnv):  # an arena set: its shapes differ per episode; the file shows its first arena's
         env = env.members[0]
         print(f"episodes.rrd: {n} episodes on {env.arena.name}, the set's first arena", file=sys.stderr)
     record_policy(env, policy, prog.eval_key(), n, prog.run_dir / "episodes.rrd", prog.learner.params)

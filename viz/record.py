@@ -42,6 +42,7 @@ import rerun.blueprint as rrb
 
 from mjflock import render, rewards, sensors
 from mjflock.arena import geom_world_pos
+from mjflock.arena_set import ArenaSetEnv
 from mjflock.env import FlockEnv, Params, State, Step
 from mjflock.layout import Scene
 from mjflock.render import agent_colors
@@ -346,7 +347,7 @@ def record_rollout(env: FlockEnv, traj: Trajectory, path: str | os.PathLike, par
     None); ``trail`` keeps only each agent's last ``trail`` steps in its trail (the whole episode if None).
     """
     params = env.default_params if params is None else params
-    if hasattr(env, "members"):
+    if isinstance(env, ArenaSetEnv):
         raise ValueError(f"record_rollout: {env.arena.name} is a set of arenas, whose shapes differ per episode; "
                          "record episodes of one member arena: env.members[i].")
     if not isinstance(traj, Trajectory):

@@ -37,6 +37,10 @@ def uninterrupted(program, tmp_path_factory):
 
 def test_every_method_runs_and_evaluates(program, uninterrupted):
     results, run_dir = uninterrupted
+    # The online and evaluation programs compiled during pretraining, and the run used them.
+    ahead = {name: a for (name, f, _), a in program.programs.ahead.items() if f is getattr(program.programs, name)}
+    assert set(ahead) == {"online", "evaluate"}  # (other tests wrap the programs: theirs are keyed apart)
+    assert all(a.hits > 0 and a.error is None for a in ahead.values())
     points = {(e["algo"], e["point"]) for e in results["entries"]}
     for v in VARIANTS:
         assert (v, "final") in points and (v, "episodes_12") in points

@@ -70,7 +70,7 @@ class Protocol:
 
 @dataclasses.dataclass(frozen=True)
 class XlaConfig:
-    """How XLA compiles a GPU program: the same numbers either way, and no effect on a CPU."""
+    """How and when XLA compiles a program: the same numbers either way (the first two: GPU only)."""
 
     scheduling: Literal["default", "LHS", "CONCURRENT", "SERIALIZE"] = "CONCURRENT"
     """How XLA orders the kernels of a GPU program's CUDA graphs (``xla_gpu_command_buffer_scheduling_mode``):
@@ -82,6 +82,10 @@ class XlaConfig:
     the critic's TD pass and the actor loss's pass through it then run as one product per layer, but each waits
     for the other's input. ``--xla.no-dot-merger`` keeps them apart, so that under CONCURRENT they can overlap
     (``benchmarks/gpu_kernels.md``)."""
+    compile_ahead: bool = True
+    """Compile the online and evaluation programs in a background thread while pretraining runs (on any device:
+    the compile then takes host cores the training leaves idle), rather than at their first call. The same
+    programs, so the same numbers; ``--xla.no-compile-ahead`` compiles each where it is first called."""
 
 
 @dataclasses.dataclass(frozen=True)

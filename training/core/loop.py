@@ -29,7 +29,7 @@ from training.core.config import Protocol, RunConfig, env_changes, env_option, p
 from training.core.learner import Learner, Switches
 from training.core.runfolder import EVAL_METRICS
 from training.core.stopping import Deadline, Signals
-from training.core.xla import chunk_programs
+from training.core.xla import Ahead, ahead, chunk_programs
 
 DemoMaker = Callable[[mjflock.FlockEnv, Protocol], rb.BufferState]
 """What makes a program's demonstration buffer from its env and protocol (``training.demos``)."""
@@ -108,6 +108,7 @@ class Program:
         self.sharding = self._run_sharding() if config.shard else None
         self.programs = chunk_programs(self.learner, config.xla.scheduling, self.sharding, config.xla.dot_merger)
         self.run_dir: Path | None = None
+        self.ahead: dict[str, Ahead] = {}
 
     def initial_state(self):
         """Every run's state before training: its networks and first episodes from its seed's key, its variant's
@@ -272,9 +273,20 @@ class Program:
             return processes.agree(signals.received is not None or deadline.passed())
 
         eval_key = self.eval_key()
+        online_demos = demos if self.any_online_demo else None
+        online_program, evaluate_program = self.programs.online, self.programs.evaluate
+        if cfg.xla.compile_ahead and jax.process_count() == 1:  # several processes compile in step, as they run
+            # The evaluation comes first after pretraining, or after the first episodes; the online chunks come
+            # first after pretraining. Both read ``ts`` for its shapes only, before pretraining donates it.
+            evaluate_program = ahead(self.programs, "evaluate", (ts, eval_key, p.eval_episodes, p.episodes), (2,))
+            if host["phase"] == "pretrain" and self.any_pretrain:
+                online_program = ahead(self.programs, "online", (ts, online_demos, p.chunk_online, p.episodes), (2,))
+        self.ahead = {name: f for name, f in (("online", online_program), ("evaluate", evaluate_program))
+                      if isinstance(f, Ahead)}
+        """The programs compiling (or compiled) ahead, by name: their ``hits`` count the calls they ran."""
 
         def evaluate(point_name, mask=None):
-            res = self.programs.evaluate(ts, eval_key, p.eval_episodes, p.episodes)
+            res = evaluate_program(ts, eval_key, p.eval_episodes, p.episodes)
             rows = self._rows("eval", ts, {f"eval/{m}": res[m] for m in EVAL_METRICS}, {"point": point_name}, mask)
             append(rows)
             host["evals"].extend(rows)
@@ -307,13 +319,12 @@ class Program:
                 save()
 
             if host["phase"] == "online":
-                online_demos = demos if self.any_online_demo else None
                 episodes = np.asarray(processes.host(ts.episodes))
                 bar = tqdm.tqdm(total=p.episodes * len(self.runs), initial=int(np.minimum(episodes, p.episodes).sum()),
                                 desc="online", unit="ep", file=sys.stderr, disable=not writer)
                 deadline.phase()
                 while episodes.min() < p.episodes:
-                    ts, met = self.programs.online(ts, online_demos, p.chunk_online, p.episodes)
+                    ts, met = online_program(ts, online_demos, p.chunk_online, p.episodes)
                     met, new = processes.host((met, ts.episodes))
                     charts = episode_charts(met)
                     if (note := progress_note(charts, episodes < p.episodes)) is not None:
