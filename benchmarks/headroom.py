@@ -28,10 +28,8 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 from training.core.runfolder import read_rows, run_seconds
-from training.core.stats import bootstrap_diff_ci, summary_cell, summary_stats
+from training.core.stats import diff_cell, summary_cell, summary_stats
 
 
 def gallery() -> list[str]:
@@ -49,18 +47,15 @@ def scores(run_dir: Path, episodes: int) -> dict[str, dict[int, dict]]:
     of every training episode up to ``episodes`` (episode-weighted); the runs that have not reached ``episodes``
     are left out."""
     out: dict[str, dict[int, dict]] = {}
-    last: dict[tuple, int] = {}
     for _, row in read_rows(run_dir):
-        run = (row.get("algo"), row.get("seed"))
-        entry = out.setdefault(run[0], {}).setdefault(run[1], {"successes": 0.0, "episodes": 0})
+        entry = out.setdefault(row.get("algo"), {}).setdefault(row.get("seed"), {"successes": 0.0, "episodes": 0})
         if row.get("kind") == "eval":
             entry[row["point"]] = row["eval/success_rate"]
         elif row.get("kind") == "train" and row.get("phase") == "online":
-            done = min(row["episodes"], episodes) - last.get(run, 0)
+            done = min(row["episodes"], episodes) - entry["episodes"]  # the episodes this row adds before the stop
             if done > 0:
                 entry["successes"] += row["charts/success_rate"] * done
                 entry["episodes"] += done
-                last[run] = last.get(run, 0) + done
     finished = {}
     for algo, seeds in out.items():
         kept = {seed: e | {"exploring": e["successes"] / e["episodes"]} for seed, e in seeds.items()
@@ -76,11 +71,13 @@ def eval_points(episodes: int) -> list[int]:
     return sorted({episodes} | {p for p in (100_000, 200_000) if p > episodes})
 
 
-def finished(run_dir: Path, variants: list[str], seeds: int, episodes: int) -> bool:
-    if not (run_dir / "config.json").exists():
-        return False
-    got = scores(run_dir, episodes)
+def complete(got: dict[str, dict[int, dict]], variants: list[str], seeds: int) -> bool:
+    """Whether :func:`scores` holds every seed of every variant."""
     return all(len(got.get(v, {})) == seeds for v in variants)
+
+
+def finished(run_dir: Path, variants: list[str], seeds: int, episodes: int) -> bool:
+    return (run_dir / "config.json").exists() and complete(scores(run_dir, episodes), variants, seeds)
 
 
 def command(args, arena: str, run_dir: Path) -> list[str]:
@@ -97,7 +94,7 @@ def command(args, arena: str, run_dir: Path) -> list[str]:
 
 
 def train_all(args, todo: list[tuple[str, Path]]) -> None:
-    """Run the programs of ``todo``, ``--parallel`` at once, each logging to its folder's ``train.log``."""
+    """Run the programs of ``todo``, ``--parallel`` at once, each logging to ``<folder>.log`` beside its folder."""
     waiting, running = list(todo), []
     while waiting or running:
         while waiting and len(running) < args.parallel:
@@ -114,13 +111,6 @@ def train_all(args, todo: list[tuple[str, Path]]) -> None:
                 log.close()
                 running.remove(item)
                 print(f"{arena}: exited with {proc.returncode} after {time.time() - start:.0f} s", file=sys.stderr)
-
-
-def separation(a: list[float], b: list[float]) -> tuple[str, bool]:
-    lo, hi = bootstrap_diff_ci(b, a)
-    diff = float(np.mean(b) - np.mean(a))
-    clear = lo > 0 or hi < 0
-    return f"{diff:+.3f} [{lo:+.3f}, {hi:+.3f}]" + ("*" if clear else ""), clear
 
 
 def report(args, rows: list[dict], argv) -> str:
@@ -150,8 +140,8 @@ def report(args, rows: list[dict], argv) -> str:
         ea, eb = [a[s][point] for s in sorted(a)], [b[s][point] for s in sorted(b)]
         xa, xb = [a[s]["exploring"] for s in sorted(a)], [b[s]["exploring"] for s in sorted(b)]
         pre = [b[s]["pretrain"] for s in sorted(b) if "pretrain" in b[s]]
-        diff, clear = separation(ea, eb)
-        xdiff, xclear = separation(xa, xb)
+        diff, clear = diff_cell(eb, ea)
+        xdiff, xclear = diff_cell(xb, xa)
         verdict = {(True, True): "both", (True, False): "evaluation", (False, True): "exploring",
                    (False, False): "no"}[(clear, xclear)]
         lines.append(f"| {r['arena']} | {r['agents']} | {summary_cell(summary_stats(pre)) if pre else '-'} | "
@@ -187,14 +177,15 @@ def main(argv: list[str] | None = None) -> list[dict]:
     folders = {arena: args.runs / Path(arena).stem for arena in arenas}
     todo = [(a, d) for a, d in folders.items() if not finished(d, args.variants, args.seeds, args.episodes)]
     train_all(args, todo)
-    left = [a for a, d in folders.items() if not finished(d, args.variants, args.seeds, args.episodes)]
+    got = {a: scores(d, args.episodes) if (d / "config.json").exists() else {} for a, d in folders.items()}
+    left = [a for a in folders if not complete(got[a], args.variants, args.seeds)]
     if left:
         raise SystemExit(f"{', '.join(left)}: not at {args.episodes:,} episodes yet (see the .log beside each "
                          f"folder under {args.runs}); run the same command again to resume.")
     rows = []
     for arena, run_dir in folders.items():
         rows.append({"arena": Path(arena).stem, "agents": envs[arena].num_agents,
-                     "seconds": run_seconds(run_dir), "scores": scores(run_dir, args.episodes)})
+                     "seconds": run_seconds(run_dir), "scores": got[arena]})
     table = report(args, rows, argv)
     print(table)
     if args.out is not None:

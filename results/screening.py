@@ -32,7 +32,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-from training.core.stats import bootstrap_ci, bootstrap_diff_ci  # noqa: E402
+from training.core.stats import bootstrap_ci, bootstrap_diff_ci, diff_cell  # noqa: E402
 from viz.plots import RunError, load_runs  # noqa: E402
 
 SPANS = (0, 1_000, 2_500, 5_000, 10_000, 20_000)
@@ -157,9 +157,7 @@ def span_tables(series, spans=SPANS, treatment: str = "pwd", control: str = "mad
                 if any(x is None for x in tv + cv):
                     cells.append("-")
                     continue
-                lo, hi = bootstrap_diff_ci(tv, cv)
-                star = "*" if lo > 0 or hi < 0 else ""
-                cells.append(f"{np.mean(tv) - np.mean(cv):+.3f} [{lo:+.3f}, {hi:+.3f}]{star}")
+                cells.append(diff_cell(tv, cv)[0])
             lines.append(f"| {form or '(program)'} | " + " | ".join(cells) + " |")
     return lines
 

@@ -4,6 +4,7 @@ import json
 from types import SimpleNamespace
 
 from benchmarks import headroom
+from training.core.stats import diff_cell
 
 
 def _write(folder, rows):
@@ -36,12 +37,12 @@ def test_scores_weigh_exploring_success_by_episodes_up_to_the_stop_point(tmp_pat
     assert not headroom.finished(tmp_path, ["maddpg", "pwd"], 1, 50)  # no config.json, and maddpg short
 
 
-def test_separation_marks_only_an_interval_clear_of_zero():
-    cell, clear = headroom.separation([0.40, 0.42, 0.41], [0.50, 0.52, 0.51])
+def test_a_difference_cell_marks_only_an_interval_clear_of_zero():
+    cell, clear = diff_cell([0.50, 0.52, 0.51], [0.40, 0.42, 0.41])
     assert clear and cell.startswith("+0.100") and cell.endswith("*")
-    cell, clear = headroom.separation([0.40, 0.60, 0.50], [0.45, 0.55, 0.50])
+    cell, clear = diff_cell([0.45, 0.55, 0.50], [0.40, 0.60, 0.50])
     assert not clear and not cell.endswith("*")
-    assert headroom.separation([0.5, 0.5], [0.3, 0.3])[1]  # a clear loss separates too
+    assert diff_cell([0.3, 0.3], [0.5, 0.5])[1]  # a clear loss separates too
 
 
 def test_a_program_with_a_config_is_resumed_not_restarted(tmp_path):

@@ -29,7 +29,7 @@ from training.core.config import Protocol, RunConfig, env_changes, env_option, p
 from training.core.learner import Learner, Switches
 from training.core.runfolder import EVAL_METRICS
 from training.core.stopping import Deadline, Signals
-from training.core.xla import Ahead, ahead, chunk_programs
+from training.core.xla import ahead, chunk_programs
 
 DemoMaker = Callable[[mjflock.FlockEnv, Protocol], rb.BufferState]
 """What makes a program's demonstration buffer from its env and protocol (``training.demos``)."""
@@ -108,7 +108,6 @@ class Program:
         self.sharding = self._run_sharding() if config.shard else None
         self.programs = chunk_programs(self.learner, config.xla.scheduling, self.sharding, config.xla.dot_merger)
         self.run_dir: Path | None = None
-        self.ahead: dict[str, Ahead] = {}
 
     def initial_state(self):
         """Every run's state before training: its networks and first episodes from its seed's key, its variant's
@@ -281,9 +280,6 @@ class Program:
             evaluate_program = ahead(self.programs, "evaluate", (ts, eval_key, p.eval_episodes, p.episodes), (2,))
             if host["phase"] == "pretrain" and self.any_pretrain:
                 online_program = ahead(self.programs, "online", (ts, online_demos, p.chunk_online, p.episodes), (2,))
-        self.ahead = {name: f for name, f in (("online", online_program), ("evaluate", evaluate_program))
-                      if isinstance(f, Ahead)}
-        """The programs compiling (or compiled) ahead, by name: their ``hits`` count the calls they ran."""
 
         def evaluate(point_name, mask=None):
             res = evaluate_program(ts, eval_key, p.eval_episodes, p.episodes)

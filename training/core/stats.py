@@ -38,6 +38,14 @@ def bootstrap_diff_ci(a, b, num: int = 10_000, seed: int = 0, ratio: bool = Fals
     return float(np.percentile(stat, 2.5)), float(np.percentile(stat, 97.5))
 
 
+def diff_cell(a, b) -> tuple[str, bool]:
+    """A table cell of mean(a) - mean(b) with its :func:`bootstrap_diff_ci` interval, starred where the interval is
+    clear of zero, and whether it is."""
+    lo, hi = bootstrap_diff_ci(a, b)
+    clear = lo > 0 or hi < 0
+    return f"{np.mean(a) - np.mean(b):+.3f} [{lo:+.3f}, {hi:+.3f}]" + ("*" if clear else ""), clear
+
+
 def bootstrap_ci(values, num: int = 10_000, seed: int = 0) -> tuple[float, float]:
     """95% percentile bootstrap interval of the mean over seeds (one value: the value itself)."""
     v = np.asarray(values, np.float64)
