@@ -101,6 +101,32 @@ def test_pretraining_changes_only_the_networks_it_should(program, uninterrupted)
                                                    err_msg=f"{run.label} {name}")
 
 
+def test_pretraining_a_subset_of_runs_leaves_the_others_as_they_were(program):
+    """The loop pretrains only the runs whose method pretrains: they get the updates the whole program would give
+    them, and the others keep every leaf of their state, their random key included (a MADDPG run beside PwD-MARL
+    is then the run it is alone)."""
+    demos = program.make_demos(program.env, program.cfg.protocol)
+    subset = tuple(r for r, run in enumerate(program.runs) if VARIANTS[run.variant].pretrain > 0)
+    assert 0 < len(subset) < len(program.runs)
+    start = program.initial_state()
+    before = jax.tree.map(lambda x: np.asarray(x).copy(), start)
+    every, every_met = program.programs.pretrain(program.initial_state(), demos, 20)
+    some, some_met = program.programs.pretrain(start, demos, 20, subset)
+    for r in range(len(program.runs)):
+        for (path, a), b, c in zip(jax.tree_util.tree_leaves_with_path(before), jax.tree.leaves(some),
+                                   jax.tree.leaves(every), strict=True):
+            name = f"{program.runs[r].label} {jax.tree_util.keystr(path)}"
+            if r in subset:
+                np.testing.assert_allclose(np.asarray(b)[r], np.asarray(c)[r], rtol=1e-6, atol=1e-7, err_msg=name)
+            else:
+                np.testing.assert_array_equal(np.asarray(b)[r], a[r], err_msg=name)
+        for k, m in some_met.items():
+            if r in subset:
+                np.testing.assert_allclose(np.asarray(m)[r], np.asarray(every_met[k])[r], rtol=1e-6, err_msg=k)
+            else:
+                assert np.asarray(m)[r] == 0, k
+
+
 def test_resume_at_every_chunk_equals_uninterrupted_run(program, uninterrupted, tmp_path, capsys):
     full, _ = uninterrupted
     run_dir = tmp_path / "resumed"

@@ -295,10 +295,12 @@ class Program:
                     # ``initial``: a resumed run's bar starts where it stopped, and its rate counts this command only.
                     bar = tqdm.tqdm(total=p.pretrain_steps, initial=done, desc="pretrain", unit="upd", file=sys.stderr,
                                     disable=not writer)
+                    # Only the runs that pretrain compute its updates (all of them: the program of every run).
+                    subset = None if all(pretrains) else tuple(int(i) for i in np.flatnonzero(pretrains))
                     deadline.phase()
                     while done < p.pretrain_steps:
                         n = min(p.chunk_pretrain, p.pretrain_steps - done)
-                        ts, met = self.programs.pretrain(ts, demos, n)
+                        ts, met = self.programs.pretrain(ts, demos, n, subset)
                         done += n
                         bar.update(n)
                         append(self._rows("train", ts, met, {"phase": "pretrain"} | wall(), pretrains))

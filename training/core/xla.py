@@ -8,6 +8,8 @@ from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 
 from training.core import interact
 from training.core.learner import Learner
@@ -21,7 +23,7 @@ class ChunkPrograms(NamedTuple):
     """
 
     init: Callable  # (keys, switches, forms) -> TrainState
-    pretrain: Callable  # (ts, demos, steps) -> (ts, metrics)
+    pretrain: Callable  # (ts, demos, steps, runs=None) -> (ts, metrics); runs: the indices that pretrain
     online: Callable  # (ts, demos or None, iterations, total_episodes) -> (ts, metrics)
     evaluate: Callable  # (ts, key, num_episodes, total_episodes) -> results
     ahead: dict  # the programs compiled ahead (:func:`ahead`), by name and call: runs of one program share them
@@ -39,14 +41,35 @@ def chunk_programs(learner: Learner, scheduling: str | None = None, sharding=Non
     evaluate = functools.partial(interact.evaluate, learner)
     return ChunkPrograms(
         init=jax.jit(jax.vmap(learner.init), out_shardings=sharding),
-        pretrain=jax.jit(jax.vmap(learner.pretrain_chunk, in_axes=(0, None, None)), static_argnums=2,
-                         donate_argnums=0, compiler_options=opts),
+        pretrain=jax.jit(functools.partial(pretrain_runs, learner), static_argnums=(2, 3), donate_argnums=0,
+                         compiler_options=opts),
         online=jax.jit(jax.vmap(online, in_axes=(0, None, None, None)), static_argnums=2,
                        donate_argnums=0, compiler_options=opts),
         evaluate=jax.jit(jax.vmap(evaluate, in_axes=(0, None, None, None)), static_argnums=2,
                          compiler_options=opts),
         ahead={},
     )
+
+
+def pretrain_runs(learner: Learner, ts, demos, steps: int, runs: tuple[int, ...] | None = None):
+    """``learner.pretrain_chunk`` for the runs at the (static) indices ``runs`` only, every run where None.
+
+    A program that trains MADDPG beside PwD-MARL would otherwise compute every pretraining update for its MADDPG
+    runs too and drop it (``Switches.pretrain`` selects, it does not skip). The runs that do not pretrain keep
+    their state untouched, their random key included, as in a program of their method alone; their metrics are
+    zeros (the loop writes no pretraining row for them). The leaves the chunk does not change (the replay
+    buffers, the envs) are gathered for the vmap's shapes and never read: XLA drops those gathers.
+    """
+    chunk = jax.vmap(learner.pretrain_chunk, in_axes=(0, None, None))
+    if runs is None:
+        return chunk(ts, demos, steps)
+    idx = np.asarray(runs)
+    n = ts.key.shape[0]
+    part, metrics = chunk(jax.tree.map(lambda x: x[idx], ts), demos, steps)
+    put = lambda full, new: full.at[idx].set(new)  # noqa: E731
+    ts = ts.replace(key=put(ts.key, part.key), nets=jax.tree.map(put, ts.nets, part.nets),
+                    pretrain_steps=put(ts.pretrain_steps, part.pretrain_steps))
+    return ts, jax.tree.map(lambda m: put(jnp.zeros((n, *m.shape[1:]), m.dtype), m), metrics)
 
 
 def compiler_options(scheduling: str | None, dot_merger: bool = True) -> dict | None:
