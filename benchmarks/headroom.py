@@ -113,23 +113,42 @@ def train_all(args, todo: list[tuple[str, Path]]) -> None:
                 print(f"{arena}: exited with {proc.returncode} after {time.time() - start:.0f} s", file=sys.stderr)
 
 
-def report(args, rows: list[dict], argv) -> str:
+def verdict(eval_clear: bool, exploring_clear: bool, means: list[float], exploring_means: list[float],
+            floor: float) -> str:
+    """Which measures separate the methods: an interval clear of zero counts only where a method's mean reaches
+    ``floor`` (two methods that both all but never succeed are not told apart by a few lucky episodes)."""
+    ev = eval_clear and max(means) >= floor
+    ex = exploring_clear and max(exploring_means) >= floor
+    if not ev and not ex and max(means) < floor and max(exploring_means) < floor:
+        return "neither learns"
+    return {(True, True): "both", (True, False): "evaluation", (False, True): "exploring", (False, False): "no"}[
+        (ev, ex)]
+
+
+def header(args, argv) -> list[str]:
+    """The table's first two lines: the command, and the date, machine and schedule."""
     import jax
 
     from benchmarks.reset_cost import cpu_name
 
-    first, second = args.variants
     device = jax.devices()[0]
-    lines = [
+    return [
         f"Command: `python -m benchmarks.headroom {shlex.join(sys.argv[1:] if argv is None else argv)}`  ",
         f"Date: {datetime.date.today()}; device: {device.device_kind} ({device.platform}), {cpu_name()}; "
         f"jax {jax.__version__}; preset {args.preset}, its schedule stopped at {args.episodes:,} episodes, "
-        f"{args.seeds} seeds, {args.eval_episodes:,} noise-free evaluation episodes.",
+        f"{args.seeds} seeds, {args.eval_episodes:,} noise-free evaluation episodes."]
+
+
+def report(args, rows: list[dict], head: list[str]) -> str:
+    first, second = args.variants
+    lines = [
+        *head,
         "",
         f"Noise-free success at {args.episodes:,} episodes and the exploring success of the training episodes up to "
-        f"there: mean over seeds [95% bootstrap interval]; {second} − {first} with its interval (* clear of zero: the "
-        "arena separates the two); the program's seconds (every run of both methods in one program, compiles, "
-        "pretraining and evaluations included).",
+        f"there: mean over seeds [95% bootstrap interval]; {second} − {first} with its interval (* clear of zero); "
+        f"separates: the measures whose interval is clear of zero where a method's mean reaches {args.floor} "
+        f"(\"neither learns\": both below it on both); the program's seconds (every run of both methods in one "
+        "program, compiles, pretraining and evaluations included).",
         "",
         f"| arena | agents | {second} after pretraining | {first} | {second} | {second} − {first} | "
         f"exploring, {first} | exploring, {second} | {second} − {first} | separates | program s |",
@@ -142,13 +161,29 @@ def report(args, rows: list[dict], argv) -> str:
         pre = [b[s]["pretrain"] for s in sorted(b) if "pretrain" in b[s]]
         diff, clear = diff_cell(eb, ea)
         xdiff, xclear = diff_cell(xb, xa)
-        verdict = {(True, True): "both", (True, False): "evaluation", (False, True): "exploring",
-                   (False, False): "no"}[(clear, xclear)]
+        means = [sum(ea) / len(ea), sum(eb) / len(eb)]
+        exploring_means = [sum(xa) / len(xa), sum(xb) / len(xb)]
         lines.append(f"| {r['arena']} | {r['agents']} | {summary_cell(summary_stats(pre)) if pre else '-'} | "
                      f"{summary_cell(summary_stats(ea))} | {summary_cell(summary_stats(eb))} | {diff} | "
                      f"{summary_cell(summary_stats(xa))} | {summary_cell(summary_stats(xb))} | {xdiff} | "
-                     f"{verdict} | {r['seconds']:.0f} |")
+                     f"{verdict(clear, xclear, means, exploring_means, args.floor)} | {r['seconds']:.0f} |")
     return "\n".join(lines)
+
+
+def rebuild(ap: argparse.ArgumentParser, table: Path) -> str:
+    """``table`` (.md) made again from its numbers (the .json beside it) under today's reading: its command is
+    parsed from its first line, its first two lines (command, date, machine) are kept."""
+    numbers = table.with_suffix(".json")
+    if not table.exists() or not numbers.exists():
+        raise SystemExit(f"--rebuild {table}: needs the table and its numbers ({numbers}), as --out wrote them.")
+    head = table.read_text().splitlines()[:2]
+    prefix = "Command: `python -m benchmarks.headroom "
+    if not head or not head[0].startswith(prefix):
+        raise SystemExit(f"--rebuild {table}: its first line is not a headroom command ({prefix}...`).")
+    args = ap.parse_args(shlex.split(head[0][len(prefix):].rstrip().rstrip("`")))
+    text = report(args, json.loads(numbers.read_text()), head)
+    table.write_text(text + "\n")
+    return text
 
 
 def main(argv: list[str] | None = None) -> list[dict]:
@@ -164,8 +199,16 @@ def main(argv: list[str] | None = None) -> list[dict]:
                     help="stop each program (checkpointed) after this long; the same command resumes it")
     ap.add_argument("--runs", type=Path, default=Path("runs/headroom"))
     ap.add_argument("--out", type=Path, help="also write the table here (Markdown, and its numbers as .json)")
+    ap.add_argument("--floor", type=float, default=0.01,
+                    help="a difference separates only where a method's mean success reaches this (default 0.01)")
+    ap.add_argument("--rebuild", type=Path, metavar="TABLE.md",
+                    help="make a table written by --out again from its .json (no training), e.g. after a change to "
+                         "how it reads; its command, date and machine are kept")
     ap.add_argument("extra", nargs="*", help="after --: more flags for every new program (e.g. --protocol.episodes 48)")
     args = ap.parse_args(argv)
+    if args.rebuild is not None:
+        print(rebuild(ap, args.rebuild))
+        return []
     if args.seeds < 2:
         ap.error("--seeds must be at least 2: an interval over seeds needs two")
     if args.episodes < 1 or args.eval_episodes < 1 or args.parallel < 1:
@@ -186,7 +229,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     for arena, run_dir in folders.items():
         rows.append({"arena": Path(arena).stem, "agents": envs[arena].num_agents,
                      "seconds": run_seconds(run_dir), "scores": got[arena]})
-    table = report(args, rows, argv)
+    table = report(args, rows, header(args, argv))
     print(table)
     if args.out is not None:
         args.out.write_text(table + "\n")

@@ -83,6 +83,8 @@ def program_title(name: str) -> str:
     """What a program's figures show, in words (the CPU runs of the paper's protocol by their method)."""
     if name in TITLES:
         return TITLES[name]
+    if name.startswith("headroom_"):
+        return f"Headroom, paper_force_critic to 20,000 episodes: {name.removeprefix('headroom_')}"
     if name.startswith("paper_early_"):
         return f"Paper's protocol, our choices, first episodes: {name.removeprefix('paper_early_')}"
     if name.startswith("paper_"):

@@ -3,6 +3,8 @@
 import json
 from types import SimpleNamespace
 
+import pytest
+
 from benchmarks import headroom
 from training.core.stats import diff_cell
 
@@ -54,3 +56,32 @@ def test_a_program_with_a_config_is_resumed_not_restarted(tmp_path):
     (tmp_path / "config.json").write_text("{}")
     again = headroom.command(args, "dense", tmp_path)
     assert "--resume" in again and "--arena" not in again and "--stop-after-episodes" in again
+
+
+def test_a_separation_counts_only_where_a_method_learns():
+    assert headroom.verdict(True, True, [0.30, 0.45], [0.05, 0.08], 0.01) == "both"
+    assert headroom.verdict(True, True, [0.30, 0.45], [0.001, 0.008], 0.01) == "evaluation"
+    assert headroom.verdict(False, True, [0.30, 0.31], [0.02, 0.05], 0.01) == "exploring"
+    assert headroom.verdict(False, False, [0.30, 0.31], [0.02, 0.05], 0.01) == "no"
+    # 0.001 against 0.000 can be clear of zero over seeds; neither method learns.
+    assert headroom.verdict(True, False, [0.001, 0.000], [0.0, 0.0], 0.01) == "neither learns"
+    assert headroom.verdict(True, False, [0.001, 0.000], [0.0, 0.0], 0.0005) == "evaluation"
+
+
+def test_a_table_is_rebuilt_from_its_numbers_with_its_command_and_machine(tmp_path, capsys):
+    scores = {"maddpg": {s: {"episodes_50": 0.001 * (s == 0), "exploring": 0.0} for s in range(2)},
+              "pwd": {s: {"episodes_50": 0.0, "exploring": 0.0, "pretrain": 0.03} for s in range(2)}}
+    table = tmp_path / "t.md"
+    head = ["Command: `python -m benchmarks.headroom --seeds 2 --episodes 50 --out t.md -- --x 1`  ",
+            "Date: 2026-01-01; device: some card"]
+    table.write_text("\n".join(head + ["", "old table"]) + "\n")
+    table.with_suffix(".json").write_text(json.dumps([{"arena": "a", "agents": 3, "seconds": 5.0, "scores": scores}]))
+    assert headroom.main(["--rebuild", str(table)]) == []
+    text = table.read_text()
+    assert text.splitlines()[:2] == head and "old table" not in text
+    row = [line for line in text.splitlines() if line.startswith("| a |")][0]
+    assert "neither learns" in row and row.endswith("| 5 |")
+    (tmp_path / "u.md").write_text("Something else\n")
+    (tmp_path / "u.json").write_text("[]")
+    with pytest.raises(SystemExit, match="not a headroom command"):
+        headroom.main(["--rebuild", str(tmp_path / "u.md")])
