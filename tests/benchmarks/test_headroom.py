@@ -68,7 +68,7 @@ def test_a_separation_counts_only_where_a_method_learns():
     assert headroom.verdict(True, False, [0.001, 0.000], [0.0, 0.0], 0.0005) == "evaluation"
 
 
-def test_a_table_is_rebuilt_from_its_numbers_with_its_command_and_machine(tmp_path, capsys):
+def test_a_table_is_rebuilt_from_its_numbers_with_its_command_and_machine(tmp_path):
     scores = {"maddpg": {s: {"episodes_50": 0.001 * (s == 0), "exploring": 0.0} for s in range(2)},
               "pwd": {s: {"episodes_50": 0.0, "exploring": 0.0, "pretrain": 0.03} for s in range(2)}}
     table = tmp_path / "t.md"
