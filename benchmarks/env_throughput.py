@@ -10,9 +10,15 @@ longer than ``--seconds``); the best and the median are reported. The baseline, 
 ``mjflock.reference.CFlockEnv``, one env on MuJoCo C in a Python loop (``mj_step``, 21 ``mj_ray`` casts,
 observations and rewards in numpy), whose episodes start from layouts drawn by the MJX env.
 
+Each batch size is also timed with ``env.step_pooled`` (``--no-pooled`` skips it): the auto-reset that takes
+first states made ahead, ``num_envs`` at a time, instead of drawing them in the step. ``--peer vmas`` times
+VMAS's flocking scenario (same agents and obstacles, random actions, no resets) at the same batch sizes in
+the same process, for a ratio from one run on one machine (``benchmarks/peers.py``).
+
 ``--profile-batch B`` times the parts of a step at B envs (the step without auto-reset, a reset, the
 MuJoCo step alone, the rays alone) to show where the time goes. ``--out PATH`` writes PATH.md and
-PATH.json. Only stdlib, numpy, jax, mujoco and mjflock are imported: it runs where rerun is absent.
+PATH.json. Only stdlib, numpy, jax, mujoco and mjflock are imported (torch and vmas with ``--peer``): it
+runs where rerun is absent.
 """
 
 from __future__ import annotations
@@ -54,6 +60,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--c-steps", type=int, default=2000, help="steps of the MuJoCo C loop per repetition")
     p.add_argument("--c-reps", type=int, default=3, help="repetitions of the MuJoCo C loop")
     p.add_argument("--profile-batch", type=int, default=512, help="envs for the breakdown of a step; 0 skips it")
+    p.add_argument("--no-pooled", dest="pooled", action="store_false",
+                   help="time only step_autoreset_batch, not step_pooled as well")
+    p.add_argument("--peer", choices=("vmas",), default=None,
+                   help="also time another simulator's flocking task at the same batch sizes (needs it importable)")
     p.add_argument("--arena", default="flocking", help="arena name or MJCF path (default flocking)")
     p.add_argument("--note", default="", help="a line for the header, e.g. 'busy machine'")
     p.add_argument("--out", type=Path, default=None, help="write PATH.md and PATH.json")
@@ -108,17 +118,33 @@ def repeat(body, steps: int):
     return lambda carry: jax.lax.scan(lambda c, _: (body(c), None), carry, None, length=steps)[0]
 
 
-def rollout(env, num_envs: int, steps: int):
-    """A scan of ``steps`` auto-resetting batched steps with random actions: carry -> carry."""
+def rollout(env, num_envs: int, steps: int, pooled: bool = False):
+    """A scan of ``steps`` auto-resetting batched steps with random actions: carry -> carry. The carry's first
+    part is a batch of states (``step_autoreset_batch``) or, with ``pooled``, a :class:`mjflock.env.Pool`
+    (``step_pooled``)."""
 
     def body(carry):
         state, key, total = carry
         key, k_action, k_reset = jax.random.split(key, 3)
         action = jax.random.uniform(k_action, (num_envs, env.num_agents, 2), minval=-1.0, maxval=1.0)
-        state, out = env.step_autoreset_batch(k_reset, state, action)
+        if pooled:
+            state, out = env.step_pooled(state, action)
+        else:
+            state, out = env.step_autoreset_batch(k_reset, state, action)
         return state, key, total + out.reward.sum()
 
     return repeat(body, steps)
+
+
+def time_rollout(env, first, num_envs: int, args, pooled: bool) -> dict:
+    """Compile and time one batch size's scan; its numbers as a dict."""
+    carry = (first(jax.random.PRNGKey(num_envs), num_envs), jax.random.PRNGKey(num_envs + 1), jnp.float32(0))
+    compiled, comp_s = compile_timed(rollout(env, num_envs, args.steps, pooled), carry)
+    times = run_timed(compiled, carry, args.reps, args.seconds)
+    best, median = min(times), statistics.median(times)
+    return dict(envs=num_envs, steps=args.steps, reps=len(times), compile_s=comp_s, best_s=best, median_s=median,
+                steps_per_s=num_envs * args.steps / best, steps_per_s_median=num_envs * args.steps / median,
+                us_per_batched_step=best / args.steps * 1e6)
 
 
 def profile_parts(env, reset_batch, num_envs: int, steps: int):
@@ -238,19 +264,23 @@ def main(argv=None) -> dict:
     c_best, c_median = max(c_rates), statistics.median(c_rates)
     log(f"MuJoCo C loop: {c_best:,.0f} env steps/s (best of {args.c_reps})")
 
+    reset_pooled = jax.jit(env.reset_pooled, static_argnums=1)
     points = []
     for num_envs in batches:
-        state = reset_batch(jax.random.PRNGKey(num_envs), num_envs)
-        carry = (state, jax.random.PRNGKey(num_envs + 1), jnp.float32(0))
-        compiled, comp_s = compile_timed(rollout(env, num_envs, args.steps), carry)
-        times = run_timed(compiled, carry, args.reps, args.seconds)
-        best, median = min(times), statistics.median(times)
-        point = dict(envs=num_envs, steps=args.steps, reps=len(times), compile_s=comp_s,
-                     best_s=best, median_s=median,
-                     steps_per_s=num_envs * args.steps / best, steps_per_s_median=num_envs * args.steps / median,
-                     us_per_batched_step=best / args.steps * 1e6, ratio_c=num_envs * args.steps / best / c_best)
+        point = time_rollout(env, reset_batch, num_envs, args, pooled=False)
+        point["ratio_c"] = point["steps_per_s"] / c_best
+        if args.pooled:
+            point["pooled"] = time_rollout(env, reset_pooled, num_envs, args, pooled=True)
         points.append(point)
-        log(f"{num_envs:>7} envs: {point['steps_per_s']:,.0f} env steps/s, compile {comp_s:.1f} s")
+        log(f"{num_envs:>7} envs: {point['steps_per_s']:,.0f} env steps/s, compile {point['compile_s']:.1f} s"
+            + (f"; step_pooled {point['pooled']['steps_per_s']:,.0f}" if args.pooled else ""))
+
+    peer = None
+    if args.peer:
+        from benchmarks import peers  # torch and vmas only when asked for
+
+        peer = peers.run(args.peer, batches, args.steps, args.reps, args.seconds, env.num_agents,
+                         env.arena.num_obstacles, log)
 
     lat = latency(env, reset_batch, LATENCY_ENVS)
     log(f"latency at {LATENCY_ENVS} envs: {statistics.median(lat) * 1e6:,.0f} us")
@@ -283,6 +313,7 @@ def main(argv=None) -> dict:
         latency=dict(envs=LATENCY_ENVS, calls=len(lat), median_us=statistics.median(lat) * 1e6,
                      best_us=min(lat) * 1e6),
         profile=dict(envs=args.profile_batch, parts=profile),
+        peer=peer,
     )
     text = markdown(result)
     print(text)
@@ -309,26 +340,39 @@ def markdown(r: dict) -> str:
         "rays and computes observations, rewards and a fresh layout for auto-reset",
         f"- `mjflock.make`: {r['make_s']:.1f} s; JIT compile of reset + step (one env): {r['compile_reset_step_s']:.1f} s",
         "",
-        "| envs | env steps/s (best) | env steps/s (median) | µs per batched step | vs C loop | compile (s) |",
-        "| ---: | ---: | ---: | ---: | ---: | ---: |",
-        f"| 1, MuJoCo C loop | {c['steps_per_s']:,.0f} | {c['steps_per_s_median']:,.0f} | "
-        f"{1e6 / c['steps_per_s']:,.0f} | 1.0 | - |",
     ]
+    pooled = all("pooled" in p for p in r["points"])
+    head = "| envs | env steps/s (best) | env steps/s (median) | µs per batched step | vs C loop | compile (s) |"
+    rule = "| ---: | ---: | ---: | ---: | ---: | ---: |"
+    if pooled:
+        head += " `step_pooled` env steps/s (best) | µs per batched step | compile (s) |"
+        rule += " ---: | ---: | ---: |"
+    lines += [head, rule, f"| 1, MuJoCo C loop | {c['steps_per_s']:,.0f} | {c['steps_per_s_median']:,.0f} | "
+              f"{1e6 / c['steps_per_s']:,.0f} | 1.0 | - |" + (" - | - | - |" if pooled else "")]
     for p in r["points"]:
-        lines.append(f"| {p['envs']:,} | {p['steps_per_s']:,.0f} | {p['steps_per_s_median']:,.0f} | "
-                     f"{p['us_per_batched_step']:,.0f} | {p['ratio_c']:,.1f} | {p['compile_s']:.1f} |")
+        line = (f"| {p['envs']:,} | {p['steps_per_s']:,.0f} | {p['steps_per_s_median']:,.0f} | "
+                f"{p['us_per_batched_step']:,.0f} | {p['ratio_c']:,.1f} | {p['compile_s']:.1f} |")
+        if pooled:
+            q = p["pooled"]
+            line += f" {q['steps_per_s']:,.0f} | {q['us_per_batched_step']:,.0f} | {q['compile_s']:.1f} |"
+        lines.append(line)
     p0 = r["points"][0]
     lines += [
         "",
         f"MJX rows: a `lax.scan` of {p0['steps']} `step_autoreset_batch` calls with random actions, timed up to "
         f"{max(p['reps'] for p in r['points'])} times after one warm-up run; µs per batched step is the best run / "
-        f"{p0['steps']}. C loop: `mjflock.reference.CFlockEnv`, {c['steps']:,} steps x {c['reps']} (random "
+        f"{p0['steps']}"
+        + (". `step_pooled` rows: the same scan of `step_pooled`, whose ended envs take first states made ahead, "
+           "`num_envs` at a time (`mjflock.env.Pool`)" if pooled else "")
+        + f". C loop: `mjflock.reference.CFlockEnv`, {c['steps']:,} steps x {c['reps']} (random "
         f"actions, {c['episodes']} episodes started from layouts drawn by the MJX env).",
         "",
         f"Latency of one `jax.jit(env.step_autoreset_batch)` call from Python at {r['latency']['envs']:,} envs "
         f"(dispatch included): median {r['latency']['median_us']:,.0f} µs, best {r['latency']['best_us']:,.0f} µs "
         f"over {r['latency']['calls']} calls.",
     ]
+    if r.get("peer"):
+        lines += ["", *peer_markdown(r)]
     prof = r["profile"]
     if prof["parts"]:
         lines += ["", f"Where a step's time goes at {prof['envs']:,} envs (each part alone, scanned the same way):", "",
@@ -338,6 +382,35 @@ def markdown(r: dict) -> str:
             lines.append(f"| {part['part']} | {part['us_per_batched_step']:,.0f} | "
                          f"{part['us_per_batched_step'] / full:.0%} |")
     return "\n".join(lines) + "\n"
+
+
+def best_rate(points, pooled: bool) -> float:
+    return max((p["pooled"] if pooled else p)["steps_per_s"] for p in points)
+
+
+def peer_markdown(r: dict) -> list[str]:
+    """The peer's rows beside mjflock's at the same batch sizes, and the best-against-best ratio."""
+    peer, ours = r["peer"], {p["envs"]: p for p in r["points"]}
+    pooled = all("pooled" in p for p in r["points"])
+    v = peer["versions"]
+    lines = [f"Beside VMAS {v['vmas']} (torch {v['torch']}, on {peer['torch_device']}), its `{peer['scenario']}` "
+             f"scenario with {peer['agents']} agents and {peer['obstacles']} obstacles, random actions, no resets "
+             "(VMAS has no batched auto-reset), the same process and machine:", "",
+             "| envs | VMAS env steps/s (best) | µs per batched step | mjflock `step_autoreset_batch` / VMAS |"
+             + (" mjflock `step_pooled` / VMAS |" if pooled else ""),
+             "| ---: | ---: | ---: | ---: |" + (" ---: |" if pooled else "")]
+    for q in peer["points"]:
+        p = ours[q["envs"]]
+        line = (f"| {q['envs']:,} | {q['steps_per_s']:,.0f} | {q['us_per_batched_step']:,.0f} | "
+                f"{p['steps_per_s'] / q['steps_per_s']:,.1f}x |")
+        if pooled:
+            line += f" {p['pooled']['steps_per_s'] / q['steps_per_s']:,.1f}x |"
+        lines.append(line)
+    theirs = max(q["steps_per_s"] for q in peer["points"])
+    best = max(best_rate(r["points"], False), best_rate(r["points"], True) if pooled else 0.0)
+    lines += ["", f"Best against best (each at its own best batch size above): mjflock {best:,.0f} env steps/s with "
+              f"auto-reset, VMAS {theirs:,.0f} without: **{best / theirs:,.1f}x**."]
+    return lines
 
 
 if __name__ == "__main__":

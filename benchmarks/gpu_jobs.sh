@@ -10,6 +10,7 @@
 #   bash benchmarks/gpu_jobs.sh latency                  # one iteration of the paper's protocol under each option
 #   bash benchmarks/gpu_jobs.sh throughput               # training throughput at 1, 10 and 60 runs in one program
 #   bash benchmarks/gpu_jobs.sh env                      # env steps/s at large batches, beside the MuJoCo C loop
+#                                                        #   (and VMAS where it is importable)
 #
 # Settings by environment variable: OUT (where results go, default gpu-out), RUNS (run folders, kept between
 # commands, default runs/gpu), PRESET (default paper), SEEDS (default 5), FIRST_SEED (default 0), and WHEELS: a
@@ -60,6 +61,8 @@ study.copy_raw('$name', Path('$RUNS/$name'), Path('$OUT/raw'))" ;;
       maddpg --pretrain-steps 1000 --iterations 1000 --reps 2 --sample-first --gpu-scheduling CONCURRENT \
       --out "$OUT/train.json" | tee "$OUT/train.log" ;;
   env)
-    python3 -m benchmarks.env_throughput --batches 1024,32768,131072 --out "$OUT/env_gpu" | tee "$OUT/env.log" ;;
+    peer=(); python3 -c "import vmas" 2>/dev/null && peer=(--peer vmas)  # VMAS side by side where installed
+    python3 -m benchmarks.env_throughput --batches 8192,32768,131072,262144 --profile-batch 32768 "${peer[@]}" \
+      --out "$OUT/env_gpu" | tee "$OUT/env.log" ;;
 esac
 ls -la "$OUT"
