@@ -24,6 +24,7 @@ bootstrap intervals over seeds (``training.core.stats.bootstrap_ci``).
 from __future__ import annotations
 
 import argparse
+import collections
 import csv
 import functools
 import itertools
@@ -41,7 +42,7 @@ from screening import efficiency_figure, efficiency_table, episode_series, span_
 from screening import figure as screening_figure  # noqa: E402
 
 from mjflock.arena import load_arena  # noqa: E402
-from training.core.config import PAPER_FORM, TUNED_FORM  # noqa: E402
+from training.core.config import PAPER_FORCE_CRITIC_FORM, PAPER_FORM, TUNED_FORM  # noqa: E402
 from training.core.learner import LearnerConfig  # noqa: E402
 from training.core.stats import summary_cell, summary_stats  # noqa: E402
 from viz.plots import NoRowsYet, RunError, load_runs, plot  # noqa: E402
@@ -74,6 +75,7 @@ TITLES = {
     "gpu_paper": "The paper's method (preset paper)", "gpu_screening": "Screening: each of our choices the paper's way",
     "gpu_screening_paper": "Screening: the paper's preset with one choice of ours",
     "gpu_paper_force_critic": "The paper's method with critics on forces (preset paper_force_critic), to 100,000",
+    "gpu_pfc_worse": "The paper's method with critics on forces, worse demonstrations, to 100,000",
     "paper_early": "Paper's protocol, our choices: the first 10,000 episodes",
 }
 """Figure titles by what a program holds; programs not named here are titled by their folder."""
@@ -181,7 +183,7 @@ def against_paper(program_dir: Path) -> tuple[dict, dict] | None:
     ``collect.py`` keeps every run of one raw folder on its first run's settings, so the folder's ``config.json``
     speaks for all of them."""
     c = config(program_dir)
-    if c.get("preset") not in ("paper", "tuned") or c.get("sweep"):
+    if c.get("preset") not in ("paper", "paper_force_critic", "tuned") or c.get("sweep"):
         return None
     builtin = builtin_arena()
     try:
@@ -208,6 +210,24 @@ PAPER_METHOD = {"learner." + k: v for k, v in PAPER_FORM.items() if getattr(Lear
 """How the ``paper`` preset (the paper's method as it reads) differs from the defaults (our choices)."""
 
 
+PFC_METHOD = {"learner." + k: v for k, v in PAPER_FORCE_CRITIC_FORM.items() if getattr(LearnerConfig(), k) != v}
+"""How the ``paper_force_critic`` preset (the paper's method with critics on the force an action means) differs from
+the defaults."""
+
+EXTRA_POINTS = ("protocol.eval_points",)
+"""Settings a ``paper_force_critic`` program may differ in and still pool with the others: its programs evaluate at
+20,000 episodes too (evaluations draw from their own seed, not the runs'), as long as they keep the protocol's
+points (``points_kept``): the headroom programs, which evaluate at 20,000 alone, would pool the same seeds twice."""
+
+
+def points_kept(against: tuple[dict, dict] | None) -> bool:
+    """Whether a program evaluates at every point of the paper's protocol (and perhaps more)."""
+    if against is None:
+        return False
+    mine, ours = against
+    return set(ours["protocol.eval_points"]) <= set(mine["protocol.eval_points"])
+
+
 def paper_protocol(against: tuple[dict, dict] | None) -> bool:
     """Whether a program runs the paper's protocol with our choices and minibatches drawn after the store, as every
     CPU run of it did: the defaults unchanged, on the built-in arena (``raw/paper_early*`` do not: other evaluation
@@ -226,21 +246,27 @@ def paper_method(against: tuple[dict, dict] | None) -> bool:
     return _differs(against) == PAPER_METHOD
 
 
+def paper_force_critic(against: tuple[dict, dict] | None) -> bool:
+    """Whether a program runs the ``paper_force_critic`` preset unchanged (``PFC_METHOD``), evaluation points aside."""
+    return _differs(against, EXTRA_POINTS) == PFC_METHOD and points_kept(against)
+
+
 def paper_demos(against: tuple[dict, dict] | None) -> bool:
     """Whether a ``paper``-preset program (its ``against_paper``) learns from the paper's demonstrations, so that
     the paper's Tables II and III are its numbers to set beside (``raw/paper_early*`` are; ``paper_pwd_worse``
-    is not)."""
-    return against is not None and all(against[0][k] == against[1][k] for k in DEMOS)
+    is not, nor a program on another arena)."""
+    return against is not None and all(against[0].get(k) == against[1].get(k) for k in DEMOS + ("arena_sha256",))
 
 
-def demonstrations(against: tuple[dict, dict] | None, base: dict) -> str | None:
+def demonstrations(against: tuple[dict, dict] | None, base: dict, ignore=()) -> str | None:
     """Which demonstrations a program (its ``against_paper``) learns from, where it differs from the paper's
-    protocol in ``base`` (``{}``: none; ``OURS_GPU``, ``PAPER_METHOD``) and in its demonstrations alone: "standard" (the
-    paper's Tables II and III), "worse", "fewer: 1,500 episodes"; None for any other program."""
+    protocol in ``base`` (``{}``: none; ``OURS_GPU``, ``PAPER_METHOD``, ``PFC_METHOD``) and in its demonstrations
+    alone (settings in ``ignore`` aside): "standard" (the paper's Tables II and III), "worse", "fewer: 1,500 episodes";
+    None for any other program."""
     if against is None:
         return None
     mine, paper = against
-    if _differs(against, DEMOS) != base:
+    if _differs(against, DEMOS + tuple(ignore)) != base or (ignore and not points_kept(against)):
         return None
     setting, episodes = mine[DEMOS[0]], mine[DEMOS[1]]
     if episodes == paper[DEMOS[1]]:
@@ -248,6 +274,21 @@ def demonstrations(against: tuple[dict, dict] | None, base: dict) -> str | None:
     size = f"{episodes:,} episodes"
     which = "fewer" if episodes < paper[DEMOS[1]] else "more"
     return f"{which}: {size}" if setting == paper[DEMOS[0]] else f"{setting}, {size}"
+
+
+def pooled_runs(names: list[str], by_program: dict[str, list[dict]]) -> tuple[list[str], list[dict]]:
+    """The programs to pool and their rows, each (method, seed) counted once: where two programs trained the same
+    method and seed (a program stopped early beside the whole one: ``headroom_flocking`` beside
+    ``gpu_paper_force_critic``), the run comes from the program with more evaluations of it. Returns the programs
+    that give at least one run, and the rows."""
+    counts = {name: collections.Counter((r["algo"], r["seed"]) for r in by_program[name]) for name in names}
+    source: dict[tuple[str, int], str] = {}
+    for name in names:
+        for run, count in counts[name].items():
+            if run not in source or count > counts[source[run]][run]:
+                source[run] = name
+    rows = [r for name in names for r in by_program[name] if source[r["algo"], r["seed"]] == name]
+    return [name for name in names if name in source.values()], rows
 
 
 def settings_order(setting: str) -> tuple:
@@ -362,6 +403,8 @@ def demos_figure(rows: list[dict], title: str):
         ax.set_xticks(range(len(algos)), [NAMES[a] for a in algos], rotation=20, ha="right")
         ax.set_title(label)
         ax.grid(axis="y", alpha=0.3)
+        if not any(r["point"] == point for r in rows):  # the programs stopped before this point
+            ax.text(0.5, 0.5, "no run has got here yet", transform=ax.transAxes, ha="center", color="tab:gray")
     values = [r["eval/success_rate"] for r in rows if r["algo"] in algos]
     axes[0].set_ylim(max(0.0, min(values, default=0.0) - 0.05), 1.0)
     axes[0].set_ylabel("noise-free success rate")
@@ -504,11 +547,15 @@ def main(argv: list[str] | None = None) -> int:
             ("paper_protocol_gpu.png", "The paper's protocol, our choices, tuned order",
              "the paper's protocol with our choices as the `tuned` preset has them", paper_protocol_gpu,
              "of the `tuned` preset: the paper's protocol with our choices, each iteration's minibatches drawn "
-             "before its transition is stored (`learner.sample_first`), the GPU's fast order")):
+             "before its transition is stored (`learner.sample_first`), the GPU's fast order"),
+            ("paper_force_critic.png", "The paper's method, critics on forces",
+             "the paper's method with critics on forces (preset `paper_force_critic`)", paper_force_critic,
+             "of the `paper_force_critic` preset: the paper's method as it reads, with critics that take the force "
+             "each (magnitude, angle) action means")):
         names = [name for name, rows in by_program.items() if rows and which(against[name])]
         if not names:
             continue
-        rows = [r for name in names for r in by_program[name]]
+        names, rows = pooled_runs(names, by_program)
         pooled.append((figure, title, rows))
         lines += [f"## Tables II and III on {heading}", "",
                   f"Success on the 2,500 noise-free evaluation episodes of every run {what}, pooled over the programs "
@@ -528,12 +575,18 @@ def main(argv: list[str] | None = None) -> int:
             ("demonstrations.png", "The paper's protocol, our choices", "the paper's protocol with our choices", {}),
             ("demonstrations_gpu.png", "The paper's protocol, our choices, tuned order",
              "the paper's protocol with our choices as the `tuned` preset has them", OURS_GPU),
-            ("demonstrations_paper.png", "The paper's method", "the paper's method (preset `paper`)", PAPER_METHOD)):
-        kinds = {name: demonstrations(against[name], base) for name in by_program if by_program[name]}
+            ("demonstrations_paper.png", "The paper's method", "the paper's method (preset `paper`)", PAPER_METHOD),
+            ("demonstrations_paper_force_critic.png", "The paper's method, critics on forces",
+             "the paper's method with critics on forces (preset `paper_force_critic`)", PFC_METHOD)):
+        ignore = EXTRA_POINTS if base is PFC_METHOD else ()
+        kinds = {name: demonstrations(against[name], base, ignore) for name in by_program if by_program[name]}
         names = [name for name, kind in kinds.items() if kind is not None]
         if len({kinds[name] for name in names}) < 2:
             continue
-        rows = [r | {"setting": kinds[name]} for name in names for r in by_program[name]]
+        per_kind = [pooled_runs([n for n in names if kinds[n] == kind], by_program)
+                    for kind in sorted({kinds[n] for n in names}, key=settings_order)]
+        names = [n for kept, _ in per_kind for n in kept]
+        rows = [r | {"setting": kinds[r["program"]]} for _, kind_rows in per_kind for r in kind_rows]
         demos.append((figure, title, rows))
         lines += [f"## The demonstrations on {heading} (the paper's Section IV-E)", "",
                   "Success on the 2,500 noise-free evaluation episodes per method and set of demonstrations, pooled "

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from training.core.config import PAPER_FORM
+from training.core.config import PAPER_FORCE_CRITIC_FORM, PAPER_FORM
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -344,6 +344,37 @@ def test_the_demonstrations_table_sets_each_methods_sets_of_demonstrations_side_
     ]  # PwD no RL, on one set of demonstrations alone, has nothing to set beside
     assert (tmp_path / "demonstrations.png").stat().st_size > 1000
     assert not (tmp_path / "demonstrations_gpu.png").exists()
+
+
+def test_the_force_critic_tables_pool_its_programs_once_per_run_on_the_papers_arena(tmp_path):
+    pfc = {"preset": "paper_force_critic", "learner": PAPER_FORCE_CRITIC_FORM,
+           "protocol": {"eval_points": [20000, 100000, 200000]}}  # an evaluation point more: still pooled
+    points = (("episodes_20000", 20000), ("episodes_100000", 100000))
+    programs = {  # name: (config.json, rows)
+        "gpu_pfc": (pfc, [_eval_row(a, s, p, e, v) for a, v in (("pwd", 0.7), ("maddpg", 0.6)) for s in (0, 1)
+                          for p, e in points]),
+        # The same seeds stopped at 20,000 (one evaluation each): the runs above are counted, not these.
+        "headroom_flocking": (pfc, [_eval_row(a, s, "episodes_20000", 20000, 0.1) for a in ("pwd", "maddpg")
+                                    for s in (0, 1)]),
+        # A seed no other program has: pooled.
+        "gpu_pfc_s2": (pfc | {"seed": 2}, [_eval_row("pwd", 2, "episodes_100000", 100000, 0.8)]),
+        "gpu_pfc_worse": (pfc | {"protocol": {"eval_points": [20000, 100000, 200000], "demo_setting": "worse"}},
+                          [_eval_row("pwd", 0, "episodes_100000", 100000, 0.75)]),
+        # Another arena: in neither table, and no paper columns beside it.
+        "headroom_dense": (pfc | {"arena_sha256": "0" * 64}, [_eval_row("pwd", 5, "episodes_100000", 100000, 0.2)]),
+    }
+    _write_programs(tmp_path / "raw", programs)
+    assert build.main(["--raw", str(tmp_path / "raw"), "--out", str(tmp_path)]) == 0
+    tables = (tmp_path / "tables.md").read_text()
+    pooled = tables.split("## Tables II and III on the paper's method with critics on forces")[1].split("## ")[0]
+    assert "pooled over the programs `gpu_pfc`, `gpu_pfc_s2`;" in pooled
+    assert "| PwD-MARL | 3 (0, 1, 2) | - | 0.733 [0.700, 0.800] | - | 0.890 | 0.912 |" in pooled
+    assert "| MADDPG | 2 (0, 1) | - | 0.600 [0.600, 0.600] | - | 0.858 | 0.876 |" in pooled
+    demos = tables.split("## The demonstrations on the paper's method with critics on forces")[1].split("## ")[0]
+    assert "standard: `gpu_pfc`, `gpu_pfc_s2`; worse: `gpu_pfc_worse`;" in demos
+    assert "| PwD-MARL | worse | 1 | - | 0.750 | - |" in demos
+    dense = tables.split("## Program `headroom_dense`")[1].split("## ")[0]
+    assert "paper success" not in dense and "paper success" in tables.split("## Program `gpu_pfc`")[1]
 
 
 def test_copy_raw_keeps_the_rows_compressed_and_replaces_a_plain_copy(tmp_path):
