@@ -40,6 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import mjflock
+from benchmarks.reset_cost import cpu_name
 from mjflock import sensors
 from mjflock.reference import CFlockEnv
 
@@ -302,6 +303,7 @@ def main(argv=None) -> dict:
         command="python -m benchmarks.env_throughput " + shlex.join(sys.argv[1:] if argv is None else argv),
         date=datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
         device=device.device_kind, platform=device.platform, cpu_cores=os.cpu_count(), machine=platform.machine(),
+        cpu=cpu_name(),
         load_average=(load_before, os.getloadavg()[0]), note=args.note,
         versions={d: version(d) for d in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "mjflock")} | dict(
             python=platform.python_version()),
@@ -329,7 +331,8 @@ def markdown(r: dict) -> str:
     lines = [
         f"# Env throughput: {a['name']} on {r['device']}",
         "",
-        f"- device: {r['device']} ({r['platform']}); host {r['machine']} with {r['cpu_cores']} CPU cores, "
+        f"- device: {r['device']} ({r['platform']}); host {r['machine']} with {r['cpu_cores']} CPU cores"
+        + (f" ({r['cpu']})" if r.get("cpu") else "") + ", "
         f"load average {r['load_average'][0]:.1f} before and {r['load_average'][1]:.1f} after"
         + (f"; {r['note']}" if r["note"] else ""),
         f"- jax {v['jax']} (jaxlib {v['jaxlib']}), mujoco {v['mujoco']}, mujoco-mjx {v['mujoco-mjx']}, "

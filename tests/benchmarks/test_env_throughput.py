@@ -54,3 +54,16 @@ def test_vmas_flocking_is_timed_where_vmas_is_installed():
     assert point["envs"] == 4 and point["reps"] >= 1
     assert point["steps_per_s"] == pytest.approx(4 * 2 / point["best_s"])
     assert (got["agents"], got["obstacles"]) == (3, 2)
+
+
+@pytest.mark.slow
+def test_the_table_times_both_auto_resets_at_every_batch_size(tmp_path):
+    out = tmp_path / "env"
+    r = env_throughput.main(["--batches", "2,4", "--steps", "2", "--reps", "1", "--c-steps", "5", "--c-reps", "1",
+                             "--profile-batch", "0", "--out", str(out)])
+    assert [p["envs"] for p in r["points"]] == [2, 4]
+    for p in r["points"]:
+        assert p["steps_per_s"] > 0 and p["pooled"]["steps_per_s"] > 0
+        assert p["pooled"]["steps_per_s"] == pytest.approx(p["envs"] * 2 / p["pooled"]["best_s"])
+    text = out.with_suffix(".md").read_text()
+    assert "`step_pooled` env steps/s (best)" in text and "| 4 |" in text and r["peer"] is None
