@@ -95,11 +95,18 @@ def block(tree):
     return jax.tree.map(lambda x: x.block_until_ready(), tree)
 
 
-def compile_timed(fn, *args):
-    """(compiled fn, seconds to trace, lower and compile it)."""
+def compile_timed(fn, *args, split: dict | None = None):
+    """(compiled fn, seconds to trace, lower and compile it); ``split``, if given, gets the two parts: ``lower_s``
+    (tracing the Python and lowering it to StableHLO: JAX's share) and ``xla_s`` (XLA's optimisation and code
+    generation)."""
     t0 = time.perf_counter()
-    compiled = jax.jit(fn, donate_argnums=0).lower(*args).compile()
-    return compiled, time.perf_counter() - t0
+    lowered = jax.jit(fn, donate_argnums=0).lower(*args)
+    t1 = time.perf_counter()
+    compiled = lowered.compile()
+    t2 = time.perf_counter()
+    if split is not None:
+        split.update(lower_s=t1 - t0, xla_s=t2 - t1)
+    return compiled, t2 - t0
 
 
 def run_timed(compiled, carry, reps: int, seconds: float):
@@ -140,10 +147,12 @@ def rollout(env, num_envs: int, steps: int, pooled: bool = False):
 def time_rollout(env, first, num_envs: int, args, pooled: bool) -> dict:
     """Compile and time one batch size's scan; its numbers as a dict."""
     carry = (first(jax.random.PRNGKey(num_envs), num_envs), jax.random.PRNGKey(num_envs + 1), jnp.float32(0))
-    compiled, comp_s = compile_timed(rollout(env, num_envs, args.steps, pooled), carry)
+    split = {}
+    compiled, comp_s = compile_timed(rollout(env, num_envs, args.steps, pooled), carry, split=split)
     times = run_timed(compiled, carry, args.reps, args.seconds)
     best, median = min(times), statistics.median(times)
-    return dict(envs=num_envs, steps=args.steps, reps=len(times), compile_s=comp_s, best_s=best, median_s=median,
+    return dict(envs=num_envs, steps=args.steps, reps=len(times), compile_s=comp_s, **split, best_s=best,
+                median_s=median,
                 steps_per_s=num_envs * args.steps / best, steps_per_s_median=num_envs * args.steps / median,
                 us_per_batched_step=best / args.steps * 1e6)
 
@@ -354,10 +363,10 @@ def markdown(r: dict) -> str:
               f"{1e6 / c['steps_per_s']:,.0f} | 1.0 | - |" + (" - | - | - |" if pooled else "")]
     for p in r["points"]:
         line = (f"| {p['envs']:,} | {p['steps_per_s']:,.0f} | {p['steps_per_s_median']:,.0f} | "
-                f"{p['us_per_batched_step']:,.0f} | {p['ratio_c']:,.1f} | {p['compile_s']:.1f} |")
+                f"{p['us_per_batched_step']:,.0f} | {p['ratio_c']:,.1f} | {compile_cell(p)} |")
         if pooled:
             q = p["pooled"]
-            line += f" {q['steps_per_s']:,.0f} | {q['us_per_batched_step']:,.0f} | {q['compile_s']:.1f} |"
+            line += f" {q['steps_per_s']:,.0f} | {q['us_per_batched_step']:,.0f} | {compile_cell(q)} |"
         lines.append(line)
     p0 = r["points"][0]
     lines += [
@@ -367,6 +376,8 @@ def markdown(r: dict) -> str:
         f"{p0['steps']}"
         + (". `step_pooled` rows: the same scan of `step_pooled`, whose ended envs take first states made ahead, "
            "`num_envs` at a time (`mjflock.env.Pool`)" if pooled else "")
+        + (". Compile: seconds in all (JAX's tracing and lowering + XLA's compile)"
+           if any("lower_s" in p for p in r["points"]) else "")
         + f". C loop: `mjflock.reference.CFlockEnv`, {c['steps']:,} steps x {c['reps']} (random "
         f"actions, {c['episodes']} episodes started from layouts drawn by the MJX env).",
         "",
@@ -385,6 +396,13 @@ def markdown(r: dict) -> str:
             lines.append(f"| {part['part']} | {part['us_per_batched_step']:,.0f} | "
                          f"{part['us_per_batched_step'] / full:.0%} |")
     return "\n".join(lines) + "\n"
+
+
+def compile_cell(p: dict) -> str:
+    """A point's compile seconds, with JAX's and XLA's shares where they were measured: ``15.2 (3.1 + 12.1)``."""
+    if "lower_s" in p:
+        return f"{p['compile_s']:.1f} ({p['lower_s']:.1f} + {p['xla_s']:.1f})"
+    return f"{p['compile_s']:.1f}"
 
 
 def best_rate(points, pooled: bool) -> float:

@@ -40,6 +40,11 @@ def test_without_pooled_rows_the_best_is_the_auto_reset_step():
     assert "**15.0x**" in text
 
 
+def test_the_compile_cell_shows_jaxs_and_xlas_shares_where_they_were_measured():
+    assert env_throughput.compile_cell(dict(compile_s=15.24)) == "15.2"
+    assert env_throughput.compile_cell(dict(compile_s=15.24, lower_s=3.1, xla_s=12.14)) == "15.2 (3.1 + 12.1)"
+
+
 def test_a_missing_peer_is_refused_with_how_to_install_it(monkeypatch):
     monkeypatch.setitem(sys.modules, "vmas", None)  # importing it raises ImportError
     monkeypatch.setitem(sys.modules, "torch", None)
@@ -67,3 +72,4 @@ def test_the_table_times_both_auto_resets_at_every_batch_size(tmp_path):
         assert p["pooled"]["steps_per_s"] == pytest.approx(p["envs"] * 2 / p["pooled"]["best_s"])
     text = out.with_suffix(".md").read_text()
     assert "`step_pooled` env steps/s (best)" in text and "| 4 |" in text and r["peer"] is None
+    assert all(p["lower_s"] + p["xla_s"] == pytest.approx(p["compile_s"], abs=1e-6) for p in r["points"])
