@@ -65,6 +65,23 @@ def test_the_papers_arena_draws_the_papers_layouts(env):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
+def test_the_batched_draw_redraws_each_key_as_the_per_key_draw_does(env):
+    # A wall of a disk beside the start area, which about half the first draws touch: the batched draw's rounds
+    # must give every key the layout the per-key redraw loop gives it (the first valid of fold_in(key, 0), 1, ...).
+    c, p, st = env._consts, env.default_params, env._static
+    f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+    static = type(st)(f32([[3.0, 0.0]]), f32([1.5]), st.box_pos, st.box_half, st.box_yaw)
+    keys = jax.random.split(jax.random.PRNGKey(3), 256)
+    per_key = jax.jit(jax.vmap(lambda k: layout.draw_layout(k, env._arena_scene, static, c, p)))(keys)
+    batched = jax.jit(lambda k: layout.draw_layout_batch(k, env._arena_scene, static, c, p))(keys)
+    for a, b in zip(jax.tree.leaves(batched), jax.tree.leaves(per_key), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    first = jax.vmap(lambda k: layout.draw_once(jax.random.fold_in(k, 0), env._arena_scene, c, p))(keys)
+    redrawn = ~jax.vmap(layout.is_valid, in_axes=(0, None, None, None))(first, static, c, p)
+    assert 0.2 < float(redrawn.mean()) < 0.8  # both kinds of key are there
+    assert bool(jax.vmap(layout.is_valid, in_axes=(0, None, None, None))(batched, static, c, p).all())
+
+
 @pytest.mark.slow  # its rare branches; the default run holds draw_batch to draw on the paper's arena (above)
 def test_the_batched_start_is_the_per_key_start_on_every_branch(env):
     # A start disk (radius 1.3) where one i.i.d. candidate in ~50 is apart, 64 tried first: per batch of 64 about 16
