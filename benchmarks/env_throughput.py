@@ -301,11 +301,13 @@ def main(argv=None) -> dict:
         for i, (name, fn, make_carry) in enumerate(profile_parts(env, reset_batch, args.profile_batch, args.steps)):
             if i == 0 and args.profile_batch in measured:
                 p = measured[args.profile_batch]
-                profile.append(dict(part=name, us_per_batched_step=p["us_per_batched_step"], compile_s=p["compile_s"]))
+                profile.append(dict(part=name, us_per_batched_step=p["us_per_batched_step"], compile_s=p["compile_s"],
+                                    **{k: p[k] for k in ("lower_s", "xla_s") if k in p}))
                 continue
-            compiled, comp_s = compile_timed(fn, make_carry())
+            split = {}
+            compiled, comp_s = compile_timed(fn, make_carry(), split=split)
             best = min(run_timed(compiled, make_carry(), args.reps, args.seconds))
-            profile.append(dict(part=name, us_per_batched_step=best / args.steps * 1e6, compile_s=comp_s))
+            profile.append(dict(part=name, us_per_batched_step=best / args.steps * 1e6, compile_s=comp_s, **split))
             log(f"profile {name}: {profile[-1]['us_per_batched_step']:,.0f} us")
 
     result = dict(
@@ -389,12 +391,15 @@ def markdown(r: dict) -> str:
         lines += ["", *peer_markdown(r)]
     prof = r["profile"]
     if prof["parts"]:
-        lines += ["", f"Where a step's time goes at {prof['envs']:,} envs (each part alone, scanned the same way):", "",
-                  "| part | µs per batched step | share of the full step |", "| --- | ---: | ---: |"]
+        split = all("lower_s" in part for part in prof["parts"])
+        lines += ["", f"Where a step's time goes at {prof['envs']:,} envs (each part alone, scanned the same way)"
+                  + (", and its compile (JAX's tracing and lowering + XLA's compile)" if split else "") + ":", "",
+                  "| part | µs per batched step | share of the full step |" + (" compile (s) |" if split else ""),
+                  "| --- | ---: | ---: |" + (" ---: |" if split else "")]
         full = prof["parts"][0]["us_per_batched_step"]
         for part in prof["parts"]:
             lines.append(f"| {part['part']} | {part['us_per_batched_step']:,.0f} | "
-                         f"{part['us_per_batched_step'] / full:.0%} |")
+                         f"{part['us_per_batched_step'] / full:.0%} |" + (f" {compile_cell(part)} |" if split else ""))
     return "\n".join(lines) + "\n"
 
 
