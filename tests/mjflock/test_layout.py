@@ -65,6 +65,7 @@ def test_the_papers_arena_draws_the_papers_layouts(env):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
+@pytest.mark.slow  # two more draw programs to compile; the default run keeps under CI's 15 minutes
 def test_the_batched_draw_redraws_each_key_as_the_per_key_draw_does(env):
     # A wall of a disk beside the start area, which about half the first draws touch: the batched draw's rounds
     # must give every key the layout the per-key redraw loop gives it (the first valid of fold_in(key, 0), 1, ...).
