@@ -109,16 +109,35 @@ def compile_timed(fn, *args, split: dict | None = None):
     return compiled, t2 - t0
 
 
-def run_timed(compiled, carry, reps: int, seconds: float):
-    """Run ``carry = compiled(carry)`` once to warm up, then up to ``reps`` timed runs; returns times (s)."""
-    carry = block(compiled(carry))
+def run_timed(run, reps: int, seconds: float) -> list[float]:
+    """Call ``run()`` once to warm up, then up to ``reps`` timed calls (fewer once ``seconds`` are spent, after 2);
+    returns their times (s). ``run`` waits for its work before it returns."""
+    run()
     times = []
     spent = time.perf_counter()
     while len(times) < reps and (len(times) < 2 or time.perf_counter() - spent < seconds):
         t0 = time.perf_counter()
-        carry = block(compiled(carry))
+        run()
         times.append(time.perf_counter() - t0)
     return times
+
+
+def scans(compiled, carry):
+    """A ``run`` for :func:`run_timed`: ``carry = compiled(carry)``, waited for (the carry is donated each call)."""
+    state = [carry]
+
+    def run():
+        state[0] = block(compiled(state[0]))
+
+    return run
+
+
+def numbers(num_envs: int, steps: int, times: list[float], **extra) -> dict:
+    """One batch size's numbers from the times of its runs of ``steps`` batched steps: best, median, rates."""
+    best, median = min(times), statistics.median(times)
+    return dict(envs=num_envs, steps=steps, reps=len(times), **extra, best_s=best, median_s=median,
+                steps_per_s=num_envs * steps / best, steps_per_s_median=num_envs * steps / median,
+                us_per_batched_step=best / steps * 1e6)
 
 
 def repeat(body, steps: int):
@@ -149,12 +168,8 @@ def time_rollout(env, first, num_envs: int, args, pooled: bool) -> dict:
     carry = (first(jax.random.PRNGKey(num_envs), num_envs), jax.random.PRNGKey(num_envs + 1), jnp.float32(0))
     split = {}
     compiled, comp_s = compile_timed(rollout(env, num_envs, args.steps, pooled), carry, split=split)
-    times = run_timed(compiled, carry, args.reps, args.seconds)
-    best, median = min(times), statistics.median(times)
-    return dict(envs=num_envs, steps=args.steps, reps=len(times), compile_s=comp_s, **split, best_s=best,
-                median_s=median,
-                steps_per_s=num_envs * args.steps / best, steps_per_s_median=num_envs * args.steps / median,
-                us_per_batched_step=best / args.steps * 1e6)
+    times = run_timed(scans(compiled, carry), args.reps, args.seconds)
+    return numbers(num_envs, args.steps, times, compile_s=comp_s, **split)
 
 
 def profile_parts(env, reset_batch, num_envs: int, steps: int):
@@ -289,8 +304,10 @@ def main(argv=None) -> dict:
     if args.peer:
         from benchmarks import peers  # torch and vmas only when asked for
 
-        peer = peers.run(args.peer, batches, args.steps, args.reps, args.seconds, env.num_agents,
-                         env.arena.num_obstacles, log)
+        peer = peers.run(args.peer, batches, env.num_agents, env.arena.num_obstacles,
+                         lambda run, num_envs, **extra: numbers(num_envs, args.steps,
+                                                              run_timed(run, args.reps, args.seconds), **extra),
+                         args.steps, log)
 
     lat = latency(env, reset_batch, LATENCY_ENVS)
     log(f"latency at {LATENCY_ENVS} envs: {statistics.median(lat) * 1e6:,.0f} us")
@@ -306,7 +323,7 @@ def main(argv=None) -> dict:
                 continue
             split = {}
             compiled, comp_s = compile_timed(fn, make_carry(), split=split)
-            best = min(run_timed(compiled, make_carry(), args.reps, args.seconds))
+            best = min(run_timed(scans(compiled, make_carry()), args.reps, args.seconds))
             profile.append(dict(part=name, us_per_batched_step=best / args.steps * 1e6, compile_s=comp_s, **split))
             log(f"profile {name}: {profile[-1]['us_per_batched_step']:,.0f} us")
 

@@ -11,7 +11,6 @@ Imported only when asked for (``--peer vmas``): ``torch`` and ``vmas`` are not d
 
 from __future__ import annotations
 
-import statistics
 import time
 from importlib import metadata
 
@@ -26,30 +25,10 @@ def _need(module: str):
                          "with `pip install vmas==1.5.2` (which brings torch), or leave --peer out.") from None
 
 
-def _timed_steps(env, steps: int, reps: int, seconds: float, sync) -> list[float]:
-    """Seconds of each timed run of ``steps`` random-action steps, after one untimed run."""
-
-    def run():
-        total = 0.0
-        for _ in range(steps):
-            _, rewards, _, _ = env.step(env.get_random_actions())
-            total = total + rewards[0].sum()  # read every step's rewards, as a learner would
-        sync()
-
-    run()
-    times, spent = [], time.perf_counter()
-    while len(times) < reps and (len(times) < 2 or time.perf_counter() - spent < seconds):
-        t0 = time.perf_counter()
-        run()
-        times.append(time.perf_counter() - t0)
-    return times
-
-
-def vmas_flocking(batches, steps: int, reps: int, seconds: float, agents: int, obstacles: int,
-                  log=lambda msg: None) -> dict:
-    """Env steps/s of VMAS's ``flocking`` at each batch size: ``steps`` steps with random actions after one warm-up
-    run of the same length, repeated up to ``reps`` times (fewer once ``seconds`` are spent, after 2). Runs on
-    CUDA where torch sees a GPU."""
+def vmas_flocking(batches, agents: int, obstacles: int, timer, steps: int, log=lambda msg: None) -> dict:
+    """VMAS's ``flocking`` at each batch size: ``timer(run, num_envs, make_s=...)`` times ``run`` (``steps`` steps
+    with random actions, waited for) and returns the batch size's numbers (``env_throughput.numbers``). Runs on CUDA
+    where torch sees a GPU."""
     torch = _need("torch")
     vmas = _need("vmas")
     device = "cuda" if torch.cuda.is_available() else "cpu"
@@ -61,17 +40,21 @@ def vmas_flocking(batches, steps: int, reps: int, seconds: float, agents: int, o
                             n_agents=agents, n_obstacles=obstacles)
         env.reset()
         make_s = time.perf_counter() - t0
-        times = _timed_steps(env, steps, reps, seconds, sync)
-        best, median = min(times), statistics.median(times)
-        points.append(dict(envs=num_envs, steps=steps, reps=len(times), make_s=make_s, best_s=best, median_s=median,
-                           steps_per_s=num_envs * steps / best, steps_per_s_median=num_envs * steps / median,
-                           us_per_batched_step=best / steps * 1e6))
+
+        def run(env=env):
+            total = 0.0
+            for _ in range(steps):
+                _, rewards, _, _ = env.step(env.get_random_actions())
+                total = total + rewards[0].sum()  # read every step's rewards, as a learner would
+            sync()
+
+        points.append(timer(run, num_envs, make_s=make_s))
         log(f"VMAS {num_envs:>7} envs: {points[-1]['steps_per_s']:,.0f} env steps/s")
     return dict(name="vmas", scenario="flocking", agents=agents, obstacles=obstacles, torch_device=device,
                 versions=dict(vmas=metadata.version("vmas"), torch=torch.__version__), points=points)
 
 
-def run(peer: str, batches, steps: int, reps: int, seconds: float, agents: int, obstacles: int, log) -> dict:
+def run(peer: str, batches, agents: int, obstacles: int, timer, steps: int, log) -> dict:
     if peer != "vmas":
         raise SystemExit(f"error: --peer {peer!r} is not one of {', '.join(PEERS)}.")
-    return vmas_flocking(batches, steps, reps, seconds, agents, obstacles, log)
+    return vmas_flocking(batches, agents, obstacles, timer, steps, log)

@@ -49,12 +49,14 @@ def test_a_missing_peer_is_refused_with_how_to_install_it(monkeypatch):
     monkeypatch.setitem(sys.modules, "vmas", None)  # importing it raises ImportError
     monkeypatch.setitem(sys.modules, "torch", None)
     with pytest.raises(SystemExit, match="pip install vmas"):
-        peers.run("vmas", (2,), 2, 1, 1.0, 3, 10, print)
+        peers.run("vmas", (2,), 3, 10, lambda run, num_envs, **extra: {}, 2, print)
 
 
 def test_vmas_flocking_is_timed_where_vmas_is_installed():
     pytest.importorskip("vmas")
-    got = peers.vmas_flocking((4,), steps=2, reps=1, seconds=1.0, agents=3, obstacles=2)
+    timer = lambda run, num_envs, **extra: env_throughput.numbers(  # noqa: E731
+        num_envs, 2, env_throughput.run_timed(run, reps=1, seconds=1.0), **extra)
+    got = peers.vmas_flocking((4,), agents=3, obstacles=2, timer=timer, steps=2)
     (point,) = got["points"]
     assert point["envs"] == 4 and point["reps"] >= 1
     assert point["steps_per_s"] == pytest.approx(4 * 2 / point["best_s"])
@@ -73,3 +75,13 @@ def test_the_table_times_both_auto_resets_at_every_batch_size(tmp_path):
     text = out.with_suffix(".md").read_text()
     assert "`step_pooled` env steps/s (best)" in text and "| 4 |" in text and r["peer"] is None
     assert all(p["lower_s"] + p["xla_s"] == pytest.approx(p["compile_s"], abs=1e-6) for p in r["points"])
+
+
+@pytest.mark.slow
+def test_the_table_sets_vmas_beside_mjflock_where_vmas_is_installed(tmp_path):
+    pytest.importorskip("vmas")
+    r = env_throughput.main(["--batches", "2", "--steps", "2", "--reps", "1", "--c-steps", "5", "--c-reps", "1",
+                             "--profile-batch", "0", "--peer", "vmas", "--out", str(tmp_path / "env")])
+    (theirs,) = r["peer"]["points"]
+    assert theirs["envs"] == 2 and theirs["make_s"] > 0 and theirs["steps_per_s"] == pytest.approx(4 / theirs["best_s"])
+    assert "Best against best" in (tmp_path / "env.md").read_text()
