@@ -214,18 +214,13 @@ PFC_METHOD = {"learner." + k: v for k, v in PAPER_FORCE_CRITIC_FORM.items() if g
 """How the ``paper_force_critic`` preset (the paper's method with critics on the force an action means) differs from
 the defaults."""
 
-EXTRA_POINTS = ("protocol.eval_points",)
-"""Settings a ``paper_force_critic`` program may differ in and still pool with the others: its programs evaluate at
-20,000 episodes too (evaluations draw from their own seed, not the runs'), as long as they keep the protocol's
-points (``points_kept``): the headroom programs, which evaluate at 20,000 alone, would pool the same seeds twice."""
-
-
-def points_kept(against: tuple[dict, dict] | None) -> bool:
-    """Whether a program evaluates at every point of the paper's protocol (and perhaps more)."""
-    if against is None:
-        return False
-    mine, ours = against
-    return set(ours["protocol.eval_points"]) <= set(mine["protocol.eval_points"])
+def differs_beyond_points(against: tuple[dict, dict] | None, ignore=()) -> dict | None:
+    """``_differs``, evaluation points added to the protocol's aside (the ``paper_force_critic`` programs evaluate at
+    20,000 episodes too; evaluations draw from their own seed, not the runs'); None where a program lacks one of
+    the protocol's points."""
+    if against is None or not set(against[1]["protocol.eval_points"]) <= set(against[0]["protocol.eval_points"]):
+        return None
+    return _differs(against, ("protocol.eval_points", *ignore))
 
 
 def paper_protocol(against: tuple[dict, dict] | None) -> bool:
@@ -248,7 +243,7 @@ def paper_method(against: tuple[dict, dict] | None) -> bool:
 
 def paper_force_critic(against: tuple[dict, dict] | None) -> bool:
     """Whether a program runs the ``paper_force_critic`` preset unchanged (``PFC_METHOD``), evaluation points aside."""
-    return _differs(against, EXTRA_POINTS) == PFC_METHOD and points_kept(against)
+    return differs_beyond_points(against) == PFC_METHOD
 
 
 def paper_demos(against: tuple[dict, dict] | None) -> bool:
@@ -258,15 +253,15 @@ def paper_demos(against: tuple[dict, dict] | None) -> bool:
     return against is not None and all(against[0].get(k) == against[1].get(k) for k in DEMOS + ("arena_sha256",))
 
 
-def demonstrations(against: tuple[dict, dict] | None, base: dict, ignore=()) -> str | None:
+def demonstrations(against: tuple[dict, dict] | None, base: dict, extra_points: bool = False) -> str | None:
     """Which demonstrations a program (its ``against_paper``) learns from, where it differs from the paper's
     protocol in ``base`` (``{}``: none; ``OURS_GPU``, ``PAPER_METHOD``, ``PFC_METHOD``) and in its demonstrations
-    alone (settings in ``ignore`` aside): "standard" (the paper's Tables II and III), "worse", "fewer: 1,500 episodes";
-    None for any other program."""
+    alone (with ``extra_points``, evaluation points added to the protocol's aside: ``differs_beyond_points``):
+    "standard" (the paper's Tables II and III), "worse", "fewer: 1,500 episodes"; None for any other program."""
     if against is None:
         return None
     mine, paper = against
-    if _differs(against, DEMOS + tuple(ignore)) != base or (ignore and not points_kept(against)):
+    if (differs_beyond_points(against, DEMOS) if extra_points else _differs(against, DEMOS)) != base:
         return None
     setting, episodes = mine[DEMOS[0]], mine[DEMOS[1]]
     if episodes == paper[DEMOS[1]]:
@@ -578,8 +573,8 @@ def main(argv: list[str] | None = None) -> int:
             ("demonstrations_paper.png", "The paper's method", "the paper's method (preset `paper`)", PAPER_METHOD),
             ("demonstrations_paper_force_critic.png", "The paper's method, critics on forces",
              "the paper's method with critics on forces (preset `paper_force_critic`)", PFC_METHOD)):
-        ignore = EXTRA_POINTS if base is PFC_METHOD else ()
-        kinds = {name: demonstrations(against[name], base, ignore) for name in by_program if by_program[name]}
+        kinds = {name: demonstrations(against[name], base, extra_points=base is PFC_METHOD)
+                 for name in by_program if by_program[name]}
         names = [name for name, kind in kinds.items() if kind is not None]
         if len({kinds[name] for name in names}) < 2:
             continue
