@@ -210,6 +210,8 @@ def reset_room(num_envs: int) -> int:
     return min(num_envs, max(4, num_envs // 8))
 
 
+CHECK_COMPILE = {"xla_backend_optimization_level": 0}
+"""XLA options of the arena check's program (:meth:`FlockEnv._check_layouts`)."""
 _LAYOUT_RATES: dict[tuple, float] = {}  # FlockEnv._check_layouts: (MJCF sha256, params, samples) -> valid rate
 
 
@@ -315,7 +317,11 @@ class FlockEnv:
                                                              self._target_blockers), self._static, self._consts,
                                                    params))(keys).mean()
 
-            _LAYOUT_RATES[memo] = float(jax.jit(rate)(keys))
+            # A diagnostic run once per arena: compiled without LLVM's optimisation, which takes about a quarter
+            # off make()'s time on a CPU (the paper's arena, 2-core AMD EPYC, medians of 5 whole processes side
+            # by side: wall 0.78, CPU time 0.73 of XLA's default level); the draws are the same up to rounding,
+            # and the rate counts whole draws (equal on the gallery and on arenas of 3 to 64 agents).
+            _LAYOUT_RATES[memo] = float(jax.jit(rate, compiler_options=CHECK_COMPILE)(keys))
         rate = _LAYOUT_RATES[memo]
         self.start_draw = "iid" if self._consts.iid_start else "lattice"
         """How the arena's starts are drawn: ``"iid"``, the paper's draw (i.i.d. uniform candidates in the start

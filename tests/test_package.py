@@ -25,7 +25,8 @@ def test_ci_runs_the_readmes_test_command():
 
 def test_the_wheel_carries_the_arenas_and_runs_from_outside_the_checkout(tmp_path):
     """Build the wheel, install it alone into a fresh venv (its dependencies seen from this Python's), and from an
-    empty folder: every shipped arena loads, the arena guide is there, and the main command answers --help."""
+    empty folder: every shipped arena loads, an env builds, the arena guide is there, and the main command answers
+    --help."""
     wheels = tmp_path / "wheels"
     build = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(wheels), str(ROOT)],
                            capture_output=True, text=True, timeout=600)
@@ -48,7 +49,8 @@ def test_the_wheel_carries_the_arenas_and_runs_from_outside_the_checkout(tmp_pat
             "names = sorted(mjflock.registered())\n"
             "assert {'flocking', 'dense', 'corridor', 'swarm6', 'wide_rays'} <= set(names), names\n"
             "for name in names:\n"
-            "    mjflock.make(name)\n"
+            "    mjflock.resolve_arena(name)\n"  # each loads and passes the arena contract
+            "mjflock.make('flocking')\n"  # and an env builds from the wheel (one layout check to compile, not five)
             "assert (mjflock.ASSETS / 'README.md').is_file()\n"
             "print('ok', *names)\n")
     run = subprocess.run([str(python), "-c", code], cwd=outside, env=clean, capture_output=True, text=True, timeout=600)
