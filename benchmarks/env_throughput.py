@@ -140,6 +140,12 @@ def numbers(num_envs: int, steps: int, times: list[float], **extra) -> dict:
                 us_per_batched_step=best / steps * 1e6)
 
 
+def timer(steps: int, reps: int, seconds: float):
+    """``timer(run, num_envs, **extra)``: :func:`run_timed` of ``run`` (``steps`` batched steps a call), then
+    :func:`numbers` of its times: how a peer's env is timed the same way as ours."""
+    return lambda run, num_envs, **extra: numbers(num_envs, steps, run_timed(run, reps, seconds), **extra)
+
+
 def repeat(body, steps: int):
     """carry -> carry: ``body`` applied ``steps`` times inside one ``lax.scan``."""
     return lambda carry: jax.lax.scan(lambda c, _: (body(c), None), carry, None, length=steps)[0]
@@ -305,9 +311,7 @@ def main(argv=None) -> dict:
         from benchmarks import peers  # torch and vmas only when asked for
 
         peer = peers.run(args.peer, batches, env.num_agents, env.arena.num_obstacles,
-                         lambda run, num_envs, **extra: numbers(num_envs, args.steps,
-                                                              run_timed(run, args.reps, args.seconds), **extra),
-                         args.steps, log)
+                         timer(args.steps, args.reps, args.seconds), args.steps, log)
 
     lat = latency(env, reset_batch, LATENCY_ENVS)
     log(f"latency at {LATENCY_ENVS} envs: {statistics.median(lat) * 1e6:,.0f} us")

@@ -54,9 +54,7 @@ def test_a_missing_peer_is_refused_with_how_to_install_it(monkeypatch):
 
 def test_vmas_flocking_is_timed_where_vmas_is_installed():
     pytest.importorskip("vmas")
-    timer = lambda run, num_envs, **extra: env_throughput.numbers(  # noqa: E731
-        num_envs, 2, env_throughput.run_timed(run, reps=1, seconds=1.0), **extra)
-    got = peers.vmas_flocking((4,), agents=3, obstacles=2, timer=timer, steps=2)
+    got = peers.vmas_flocking((4,), agents=3, obstacles=2, timer=env_throughput.timer(2, reps=1, seconds=1.0), steps=2)
     (point,) = got["points"]
     assert point["envs"] == 4 and point["reps"] >= 1
     assert point["steps_per_s"] == pytest.approx(4 * 2 / point["best_s"])
