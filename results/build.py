@@ -42,9 +42,9 @@ from screening import efficiency_figure, efficiency_table, episode_series, span_
 from screening import figure as screening_figure  # noqa: E402
 
 from mjflock.arena import load_arena  # noqa: E402
-from training.core.config import PAPER_FORCE_CRITIC_FORM, PAPER_FORM, TUNED_FORM  # noqa: E402
-from training.core.learner import LearnerConfig  # noqa: E402
-from training.core.stats import summary_cell, summary_stats  # noqa: E402
+from training.core.config import PAPER_FORCE_CRITIC_FORM, PAPER_FORM, TUNED_FORM, parse_sweep_entry  # noqa: E402
+from training.core.learner import FORM_FIELDS, LearnerConfig  # noqa: E402
+from training.core.stats import diff_cell, summary_cell, summary_stats  # noqa: E402
 from viz.plots import NoRowsYet, RunError, load_runs, plot  # noqa: E402
 
 BINS = 40
@@ -127,7 +127,7 @@ def online_rows(program_dir: Path, target: int | None) -> list[dict]:
 
 
 def maddpg_curves(name: str, trains: dict[str, list[dict]], presets: dict[str, str | None],
-                  backends: dict[str, str] | None = None) -> list[dict]:
+                  backends: dict[str, str] | None = None, learners: dict[str, dict | None] | None = None) -> list[dict]:
     """MADDPG's training rows for program ``name``'s curves when it trained no MADDPG of its own.
 
     MADDPG uses no demonstrations, so a program that leaves it out (``worse``, ``fewer``, ``paper_pwd``)
@@ -135,14 +135,17 @@ def maddpg_curves(name: str, trains: dict[str, list[dict]], presets: dict[str, s
     episodes, among equals those of the same backend (``backends``: 'cpu' or 'gpu' per program, from
     :func:`backend`), then ``main``'s, else the first such program by name. None if the program has its
     own MADDPG rows, no rows at all, or no program on its schedule has MADDPG (a program on the paper's
-    schedule never borrows the ``cpu`` schedule's curves).
+    schedule never borrows the ``cpu`` schedule's curves). Where ``learners`` gives the programs' learner configs,
+    only a program whose run form is the same lends (a program of the preset on another exploration noise does not;
+    a field an older config.json does not record is not held against it).
     """
-    backends = backends or {}
+    backends, learners = backends or {}, learners or {}
     own = trains[name]
     if not own or any(r["algo"] == "maddpg" for r in own):
         return []
     candidates = {other: [r for r in trains[other] if r["algo"] == "maddpg"] for other in trains
-                  if other != name and presets[other] == presets[name]}
+                  if other != name and presets[other] == presets[name]
+                  and same_form(learners.get(other), learners.get(name))}
     candidates = {other: rows for other, rows in candidates.items() if rows}
     if not candidates:
         return []
@@ -151,6 +154,12 @@ def maddpg_curves(name: str, trains: dict[str, list[dict]], presets: dict[str, s
     best = min(candidates, key=lambda n: (-max(r["episodes"] for r in candidates[n]),
                                           backends.get(n) != backends.get(name), n != "main", n))
     return candidates[best]
+
+
+def same_form(a: dict | None, b: dict | None) -> bool:
+    """Whether two learner configs agree on every run-form field (:data:`FORM_FIELDS`) both of them record."""
+    a, b = a or {}, b or {}
+    return all(a[k] == b[k] for k in FORM_FIELDS if k in a and k in b)
 
 
 def backend(config: dict) -> str | None:
@@ -284,6 +293,101 @@ def pooled_runs(names: list[str], by_program: dict[str, list[dict]]) -> tuple[li
                 source[run] = name
     rows = [r for name in names for r in by_program[name] if source[r["algo"], r["seed"]] == name]
     return [name for name in names if name in source.values()], rows
+
+
+UNUSED_BY_NOISE = {"ou": ("noise_start", "noise_end"), "gaussian": ("ou_theta", "ou_sigma")}
+"""The form fields a noise does not read: runs that differ only in them train alike."""
+
+
+def run_forms(program_dir: Path, cfg: dict) -> dict[str, tuple[str, tuple]]:
+    """Each run label of a program (``variant``, ``variant[entry]``) as (its setting, its form): the setting is
+    everything but the form that decides its numbers (``collect.settings``, the task's and the probe's options),
+    as one string; the form, its learner's :data:`FORM_FIELDS` with the program's sweep entry applied, less
+    those its noise does not read (:data:`UNUSED_BY_NOISE`). Empty for a program without a whole config.json."""
+    if "learner" not in cfg or "variants" not in cfg:
+        return {}
+    try:
+        base = settings({"arena_sha256": builtin_arena()} | cfg, program_dir / "config.json")
+    except CollectError as e:
+        raise SystemExit(str(e)) from None
+    setting = json.dumps({k: v for k, v in base.items() if k.removeprefix("learner.") not in FORM_FIELDS}
+                         | {"env": cfg.get("env"), "probe": cfg.get("probe")}, sort_keys=True)
+    out = {}
+    for entry in ("", *cfg.get("sweep", [])):
+        learner = {f: base[f"learner.{f}"] for f in FORM_FIELDS} | (parse_sweep_entry(entry) if entry else {})
+        form = tuple(sorted((f, v) for f, v in learner.items() if f not in UNUSED_BY_NOISE[learner["noise"]]))
+        for variant in cfg["variants"]:
+            out[f"{variant}[{entry}]" if entry else variant] = (setting, form)
+    return out
+
+
+def forms_pooled(by_program: dict[str, list[dict]], forms: dict[str, dict[str, tuple[str, tuple]]]) -> list[list[str]]:
+    """Tables of the runs of programs that trained the same setting in more than one form, their seeds pooled by
+    form across programs (a form's seeds 0-2 in one program, 3-4 beside other forms in another's sweep): per
+    setting, success at each evaluation point per form and method, then PwD-MARL - MADDPG per form and point with
+    the interval of the difference and the seeds in which PwD-MARL is ahead. A run (form, method, seed) trained in
+    two programs counts once, from the one with more evaluations of it."""
+    runs: dict[str, dict[tuple, tuple[str, list[dict]]]] = {}  # setting -> (form, method, seed) -> (program, rows)
+    for name, rows in by_program.items():
+        grouped: dict[tuple[str, int], list[dict]] = {}
+        for r in rows:
+            if r["algo"] in forms.get(name, {}):
+                grouped.setdefault((r["algo"], r["seed"]), []).append(r)
+        for (label, seed), rs in grouped.items():
+            setting, form = forms[name][label]
+            key = (form, split_label(label)[0], seed)
+            held = runs.setdefault(setting, {}).get(key)
+            if held is None or len(rs) > len(held[1]):
+                runs[setting][key] = (name, rs)
+    tables = []
+    for setting_runs in runs.values():
+        # Runs evaluated after pretraining only (a program stopped before its first point) say nothing of learning.
+        setting_runs = {k: (name, rs) for k, (name, rs) in setting_runs.items()
+                        if any(r["point"] != "pretrain" for r in rs)}
+        programs = sorted({name for name, _ in setting_runs.values()})
+        form_list = list(dict.fromkeys(form for form, _, _ in sorted(setting_runs, key=lambda k: (k[2], str(k[0])))))
+        if len(programs) < 2 or len(form_list) < 2:
+            continue  # one program's forms are in its own table; one form's seeds, in the pooled tables above
+        varies = [f for f in FORM_FIELDS if len({dict(form)[f] for form in form_list if f in dict(form)}) > 1]
+        words = {form: ", ".join(f"{f}={dict(form)[f]}" for f in varies if f in dict(form)) for form in form_list}
+        points = list(dict.fromkeys(r["point"] for _, rs in setting_runs.values() for r in rs))
+        values: dict[tuple, dict[int, float]] = {}  # (form, method, point) -> seed -> success
+        for (form, method, seed), (_, rs) in setting_runs.items():
+            for r in rs:
+                values.setdefault((form, method, r["point"]), {})[seed] = r["eval/success_rate"]
+        methods = [m for m in list(NAMES) + sorted({k[1] for k in setting_runs} - set(NAMES))
+                   if any(k[1] == m for k in setting_runs)]
+        lines = ["Success on the noise-free evaluation episodes per form (the choices in which the forms differ) and "
+                 "method, pooled over the programs " + ", ".join(f"`{n}`" for n in programs) + "; mean and 95% "
+                 "bootstrap interval over seeds, with the number of seeds:", "",
+                 "| form | method | " + " | ".join(points) + " |", "|" + " --- |" * (2 + len(points))]
+        for form in form_list:
+            for method in methods:
+                cells = []
+                for point in points:
+                    v = values.get((form, method, point), {})
+                    cells.append(f"{summary_cell(summary_stats(list(v.values())))} ({len(v)})" if v else "")
+                if any(cells):
+                    lines.append(f"| {words[form]} | {NAMES.get(method, method)} | " + " | ".join(cells) + " |")
+        diffs = []
+        for form in form_list:
+            cells = []
+            for point in points:
+                pwd, maddpg = values.get((form, "pwd", point), {}), values.get((form, "maddpg", point), {})
+                if len(pwd) < 2 or len(maddpg) < 2:
+                    cells.append("")
+                    continue
+                both = sorted(pwd.keys() & maddpg.keys())
+                ahead = f", ahead in {sum(pwd[s] > maddpg[s] for s in both)} of {len(both)} seeds" if both else ""
+                cells.append(diff_cell(list(pwd.values()), list(maddpg.values()))[0] + ahead)
+            if any(cells):
+                diffs.append(f"| {words[form]} | " + " | ".join(cells) + " |")
+        if diffs:
+            lines += ["", "PwD-MARL - MADDPG per form (95% bootstrap interval of the difference, the methods' seeds "
+                      "resampled on their own; * clear of zero), and the seeds in which PwD-MARL is ahead:", "",
+                      "| form | " + " | ".join(points) + " |", "|" + " --- |" * (1 + len(points)), *diffs]
+        tables.append(lines)
+    return tables
 
 
 def settings_order(setting: str) -> tuple:
@@ -515,7 +619,8 @@ def main(argv: list[str] | None = None) -> int:
     targets = {name: c.get("protocol", {}).get("episodes") for name, c in configs.items()}
     trains = {name: online_rows(raw / name, targets[name]) for name in by_program}
     backends = {name: backend(c) for name, c in configs.items()}
-    curves = {name: trains[name] + maddpg_curves(name, trains, presets, backends) for name in by_program}
+    learners = {name: c.get("learner") for name, c in configs.items()}
+    curves = {name: trains[name] + maddpg_curves(name, trains, presets, backends, learners) for name in by_program}
     try:  # the header names the raw folder as the repository does, or as given
         shown = raw.resolve().relative_to(HERE.parent)
     except ValueError:
@@ -591,6 +696,9 @@ def main(argv: list[str] | None = None) -> int:
                   "bootstrap interval over runs (one run: its number alone). MADDPG learns from none: the "
                   "reference. The paper gives curves only (its Fig. 5 and 6).", "",
                   *demos_table(rows), "", f"The same as a picture: `{figure}`.", ""]
+    forms = {name: run_forms(raw / name, configs[name]) for name in by_program}
+    for i, form_table in enumerate(forms_pooled(by_program, forms)):
+        lines += [f"## Forms pooled across programs ({i + 1})", "", *form_table, ""]
     for name, rows in by_program.items():
         if not rows:
             print(f"{raw / name}: no evaluation rows yet, left out of the tables", file=sys.stderr)

@@ -131,6 +131,43 @@ def test_build_refuses_an_empty_raw_folder(tmp_path):
         build.main(["--raw", str(tmp_path / "raw"), "--out", str(tmp_path)])
 
 
+def test_forms_pool_across_programs_by_what_each_run_trained(tmp_path):
+    """A form's seeds come from several programs (one's sweep entry, another's own form); a program of another
+    setting stays apart; a run trained twice counts once, from the program with more evaluations of it."""
+    learner = {"noise": "gaussian", "noise_start": 0.3, "noise_end": 0.05, "ou_sigma": 0.2}
+    programs = {  # name: (config, {(label, seed): success at 6,000 and at 12,000 episodes})
+        "a": ({"variants": ["maddpg", "pwd"], "sweep": ["noise=ou,ou_sigma=0.1"], "seed": 0, "learner": learner},
+              {("maddpg", 0): (0.2, 0.4), ("pwd", 0): (0.2, 0.4), ("maddpg", 1): (0.2, 0.5), ("pwd", 1): (0.2, 0.5),
+               ("maddpg[noise=ou,ou_sigma=0.1]", 0): (0.1, 0.3), ("pwd[noise=ou,ou_sigma=0.1]", 0): (0.2, 0.5),
+               ("maddpg[noise=ou,ou_sigma=0.1]", 1): (0.1, 0.3), ("pwd[noise=ou,ou_sigma=0.1]", 1): (0.2, 0.6)}),
+        "b": ({"variants": ["maddpg", "pwd"], "sweep": [], "seed": 2,  # the OU form as its own, seed 2
+               "learner": learner | {"noise": "ou", "ou_sigma": 0.1, "noise_start": 0.19}},
+              {("maddpg", 2): (0.1, 0.2), ("pwd", 2): (0.3, 0.7)}),
+        "b_again": ({"variants": ["pwd"], "sweep": [], "seed": 2, "learner": learner | {"noise": "ou", "ou_sigma": 0.1}},
+                    {("pwd", 2): (0.0,)}),  # seed 2 stopped after one point: b's run is the one kept
+        "other": ({"variants": ["maddpg"], "sweep": ["noise=ou"], "seed": 0, "learner": learner,
+                   "protocol": {"eval_episodes": 10}}, {("maddpg", 0): (0.9, 0.9), ("maddpg[noise=ou]", 0): (0.9, 0.9)}),
+    }
+    by_program, forms = {}, {}
+    for name, (cfg, runs) in programs.items():
+        (tmp_path / name).mkdir()
+        cfg = {"preset": "cpu", "protocol": {"episodes": 12000, "eval_points": [6000, 12000]} | cfg.get("protocol", {})} | {
+            k: v for k, v in cfg.items() if k != "protocol"}
+        by_program[name] = [_eval_row(label, seed, point, e, v)
+                            for (label, seed), values in runs.items()
+                            for (point, e), v in zip((("episodes_6000", 6000), ("final", 12000)), values, strict=False)]
+        forms[name] = build.run_forms(tmp_path / name, cfg)
+    tables = build.forms_pooled(by_program, forms)
+    assert len(tables) == 1  # "other" is another setting, and alone in it
+    text = "\n".join(tables[0])
+    assert "`a`, `b`" in text and "`b_again`" not in text and "`other`" not in text
+    # The forms are named by what tells them apart (ou_sigma is 0.1 in every OU run here: not shown).
+    assert "| noise=gaussian | MADDPG | 0.200 [0.200, 0.200] (2) | 0.450 [0.400, 0.500] (2) |" in text
+    assert "| noise=ou | PwD-MARL | 0.233 [0.200, 0.300] (3) | 0.600 [0.500, 0.700] (3) |" in text
+    ou = next(line for line in tables[0] if line.startswith("| noise=ou | +"))
+    assert ou.endswith("| +0.333 [+0.233, +0.433]*, ahead in 3 of 3 seeds |")  # 0.6 - (0.3 + 0.3 + 0.2) / 3
+
+
 def test_build_names_a_corrupt_metrics_line(tmp_path):
     raw = tmp_path / "raw" / "main"
     raw.mkdir(parents=True)
@@ -243,6 +280,16 @@ def test_a_program_borrows_the_maddpg_runs_that_trained_furthest():
     assert build.maddpg_curves("paper_pwd", trains, presets) == gpu_maddpg  # by name alone: gpu_table2 first
     backends["paper_pwd"] = "gpu"
     assert build.maddpg_curves("paper_pwd", trains, presets, backends) == gpu_maddpg
+    # Only a program that explored as this one did lends: not one of the preset on another noise. A field an
+    # older config.json does not record is not held against it.
+    learners = {"paper_pwd": {"ou_sigma": 0.1, "tau": 0.01}, "gpu_table2": {"ou_sigma": 0.2},
+                "paper_maddpg": {"ou_sigma": 0.1, "tau": 0.02}}
+    assert build.maddpg_curves("paper_pwd", trains, presets, backends, learners) == trains["paper_maddpg"]
+    learners["paper_maddpg"] = {"tau": 0.01}
+    assert build.maddpg_curves("paper_pwd", trains, presets, backends, learners) == trains["paper_maddpg"]
+    learners["paper_maddpg"]["noise"] = "ou"
+    learners["paper_pwd"]["noise"] = "gaussian"
+    assert build.maddpg_curves("paper_pwd", trains, presets, backends, learners) == rows("maddpg", 10000)
     assert build.backend({"device": "cpu"}) == "cpu" and build.backend({"device": "NVIDIA H200"}) == "gpu"
     assert build.backend({}) is None
 
