@@ -37,10 +37,11 @@ def chunk_programs(learner: Learner, scheduling: str | None = None, sharding=Non
     the runs.
     """
     opts = compiler_options(scheduling, dot_merger)
+    once = RUN_ONCE if jax.default_backend() == "cpu" else None
     online = functools.partial(interact.online_chunk, learner)
     evaluate = functools.partial(interact.evaluate, learner)
     return ChunkPrograms(
-        init=jax.jit(jax.vmap(learner.init), out_shardings=sharding),
+        init=jax.jit(jax.vmap(learner.init), out_shardings=sharding, compiler_options=once),
         pretrain=jax.jit(functools.partial(pretrain_runs, learner), static_argnums=(2, 3), donate_argnums=0,
                          compiler_options=opts),
         online=jax.jit(jax.vmap(online, in_axes=(0, None, None, None)), static_argnums=2,
@@ -49,6 +50,13 @@ def chunk_programs(learner: Learner, scheduling: str | None = None, sharding=Non
                          compiler_options=opts),
         ahead={},
     )
+
+
+RUN_ONCE = {"xla_backend_optimization_level": 0}
+"""The CPU's XLA options for ``init``, which runs once per program: without LLVM's optimisations its compile (the
+first layouts' draw and rangefinder readings, for every run) takes a third of the time (27 s -> 6 s for the seven
+methods of the smoke preset on a 2-core CPU), and what it computes differs from the optimised program's in the last
+bits only."""
 
 
 def pretrain_runs(learner: Learner, ts, demos, steps: int, runs: tuple[int, ...] | None = None):
