@@ -76,6 +76,10 @@ TITLES = {
     "gpu_screening_paper": "Screening: the paper's preset with one choice of ours",
     "gpu_paper_force_critic": "The paper's method with critics on forces (preset paper_force_critic), to 100,000",
     "gpu_pfc_worse": "The paper's method with critics on forces, worse demonstrations, to 100,000",
+    "gpu_pfc_std019": "Critics on forces, exploring std 0.19 (OU sigma 0.1; constant Gaussian)",
+    "gpu_pfc_std019_s5": "Critics on forces, exploring std 0.19, seeds 5-9",
+    "gpu_pfc_noise_s5": "Critics on forces, OU sigma 0.2 and our decaying Gaussian, seeds 5-9",
+    "gpu_pfc_gaussian": "Critics on forces, our decaying Gaussian",
     "paper_early": "Paper's protocol, our choices: the first 10,000 episodes",
 }
 """Figure titles by what a program holds; programs not named here are titled by their folder."""
