@@ -6,7 +6,7 @@ numbers) and compiles for it on the CPU. The optimised program is the one a GPU 
 compiled online loop's body tells what an iteration launches: its kernels by kind and by the part of
 the iteration they come from (``report.loop_body_parts``), and its longest chain of dependent kernels,
 what ``--gpu-scheduling CONCURRENT`` would still run one after another. It tells nothing of their time:
-on one H100 the session-6 body's 174 kernels took 203 µs (``iteration_latency_gpu.md``).
+on one H100 the 174 kernels of f0898db's body took 203 µs (``iteration_latency_gpu.md``).
 
 Checked against that GPU: the tree of f0898db, compiled here, has the same 174 kernels (update 72,
 env 36, MJX 21, replay buffer 18, loop 17, no source 10; the H100's own compile of it: 69, 35, 21,
