@@ -85,7 +85,8 @@ def test_every_repository_path_the_docs_and_docstrings_name_exists():
 # paths. The repository speaks of mjflock alone; its history is git's, its measurements are tables.
 # (Each word is written with one letter in brackets, so that this line is not itself what it looks for.)
 WORK_LOG = re.compile(
-    r"\bsess[i]ons?[ -]\d+|\bgpu_sess[i]on\w*|\bthis sess[i]on\b|\bsitt[i]ngs?\b|(?<![\w&/])[#]\d+\b|(?-i:\bS[P]EC\b)|\.\./sh[a]red|/w[o]rk/|/r[o]ot/|/t[m]p/"
+    r"\bsess[i]ons?[ -]\d+|\bgpu_sess[i]on\w*|\bthis sess[i]on\b|\bsitt[i]ngs?\b"
+    r"|(?<![\w&/])[#]\d+\b|(?-i:\bS[P]EC\b)|\.\./sh[a]red|/w[o]rk/|/r[o]ot/|/t[m]p/"
     r"|\bdevice t[o]ol\b|\bdevice mach[i]ne\b", re.IGNORECASE)
 _TEXT = (".md", ".py", ".sh", ".toml", ".txt", ".cfg", ".json", ".yml", ".yaml", ".xml")
 
