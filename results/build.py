@@ -81,6 +81,7 @@ TITLES = {
     "gpu_pfc_noise_s5": "Critics on forces, OU sigma 0.2 and our decaying Gaussian, seeds 5-9",
     "gpu_pfc_gaussian": "Critics on forces, our decaying Gaussian",
     "cpu_paper_marlwd": "The paper's form on the CPU schedule: SVL-MARL and MARLwD",
+    "cpu_pfc_const019_u16": "Critics on forces, constant Gaussian 0.19, 16 updates per iteration",
     "paper_early": "Paper's protocol, our choices: the first 10,000 episodes",
 }
 """Figure titles by what a program holds; programs not named here are titled by their folder."""
