@@ -82,6 +82,8 @@ TITLES = {
     "gpu_pfc_gaussian": "Critics on forces, our decaying Gaussian",
     "cpu_paper_marlwd": "The paper's form on the CPU schedule: SVL-MARL and MARLwD",
     "cpu_pfc_const019_u16": "Critics on forces, constant Gaussian 0.19, 16 updates per iteration",
+    "cpu_pfc_const019_p300k": "Critics on forces, constant Gaussian 0.19, 300,000 pretraining updates",
+    "cpu_pfc_const019_tau": "Critics on forces, constant Gaussian 0.19, target tau 0.0004",
     "paper_early": "Paper's protocol, our choices: the first 10,000 episodes",
 }
 """Figure titles by what a program holds; programs not named here are titled by their folder."""
