@@ -85,6 +85,10 @@ TITLES = {
     "cpu_pfc_const019_p300k": "Critics on forces, constant Gaussian 0.19, 300,000 pretraining updates",
     "cpu_pfc_const019_p300k_b32": "Critics on forces, constant Gaussian 0.19, 300,000 pretraining updates of 32",
     "cpu_pfc_const019_e1": "Critics on forces, constant Gaussian 0.19, one env and one update per iteration",
+    "cpu_pfc_const019_svl": "Critics on forces, constant Gaussian 0.19: SVL-MARL",
+    "cpu_pfc_const019_svl_p300k_b32": "Critics on forces, constant Gaussian 0.19: SVL-MARL, 300,000 pretraining updates",
+    "cpu_pfc_const019_norl": "Critics on forces, constant Gaussian 0.19: PwD no RL",
+    "cpu_pfc_const019_norl_p300k_b32": "Critics on forces, constant Gaussian 0.19: PwD no RL, 300,000 pretraining updates",
     "cpu_pfc_const019_tau": "Critics on forces, constant Gaussian 0.19, target tau 0.0004",
     "paper_early": "Paper's protocol, our choices: the first 10,000 episodes",
 }
