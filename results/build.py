@@ -89,6 +89,7 @@ TITLES = {
     "cpu_pfc_const019_svl_p300k_b32": "Critics on forces, constant Gaussian 0.19: SVL-MARL, 300,000 pretraining updates",
     "cpu_pfc_const019_norl": "Critics on forces, constant Gaussian 0.19: PwD no RL",
     "cpu_pfc_const019_norl_p300k_b32": "Critics on forces, constant Gaussian 0.19: PwD no RL, 300,000 pretraining updates",
+    "cpu_pfc_const019_e1_p300k_b32": "Critics on forces, Gaussian 0.19, one env per iteration, 300,000 pretraining updates",
     "cpu_pfc_const019_tau": "Critics on forces, constant Gaussian 0.19, target tau 0.0004",
     "paper_early": "Paper's protocol, our choices: the first 10,000 episodes",
 }
